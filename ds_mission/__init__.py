@@ -1,0 +1,1 @@
+"""ds_mission: missions, Monte Carlo evaluation and analysis, the mission node and the recorder."""

@@ -1,0 +1,189 @@
+"""The exported policy file: one TorchScript module plus ``metadata.json`` in its extra files.
+
+Format (version 1, documented in docs/policy-format.md):
+
+- ``forward(obs: Tensor[B, n] float32) -> Tensor[B, 2] float32`` maps observations exactly as the
+  environment produces them for the policy's observation set (scaled and clipped; any running
+  normalisation is inside the module) to deterministic actions in [-1, 1]
+  (phi = 80 deg a[0], C_L = -0.2 + 0.85 (a[1] + 1)).
+- ``metadata.json``: ``format`` ("soaring-autopilot-policy"), ``format_version``, ``algorithm``,
+  ``observation_set``, ``observation`` (features, scales, units, clip), ``reward``,
+  ``action_map``, ``env_config``, ``training`` (steps, wall time, command, ...), ``git_commit``
+  and ``evaluation`` (whatever evaluation was run before export).
+"""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import zipfile
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+
+FORMAT_NAME = "soaring-autopilot-policy"
+FORMAT_VERSION = 1
+METADATA_FILE = "metadata.json"
+POLICY_DIR = Path(__file__).resolve().parent / "policies"
+REQUIRED_KEYS = ("format", "format_version", "algorithm", "observation_set", "observation", "reward",
+                 "action_map", "env_config")
+ACTION_MAP = {
+    "bank_rad": "radians(bank_limit_deg) * a[0]",
+    "lift_coefficient": "cl_min + (cl_max - cl_min) / 2 * (a[1] + 1)",
+    "bank_limit_deg": 80.0,
+    "cl_min": -0.2,
+    "cl_max": 1.5,
+}
+
+
+class PolicyFileError(ValueError):
+    """A file that is not a usable policy, or one that does not fit the environment."""
+
+
+def git_commit() -> str:
+    """The current commit of the source tree, or "unknown"."""
+    try:
+        out = subprocess.run(["git", "rev-parse", "HEAD"], capture_output=True, text=True, timeout=5,
+                             cwd=Path(__file__).resolve().parent)
+        return out.stdout.strip() or "unknown"
+    except (OSError, subprocess.SubprocessError):
+        return "unknown"
+
+
+def export_policy(actor: torch.nn.Module, path: str | Path, metadata: dict[str, Any]) -> Path:
+    """Script ``actor`` (deterministic, obs -> action in [-1, 1]) and save it with ``metadata``."""
+    meta = {"format": FORMAT_NAME, "format_version": FORMAT_VERSION, "action_map": ACTION_MAP,
+            "git_commit": git_commit(), **metadata}
+    missing = [k for k in REQUIRED_KEYS if k not in meta]
+    if missing:
+        raise PolicyFileError(f"policy metadata lacks {missing}")
+    actor = actor.eval().float()
+    scripted = torch.jit.script(actor)
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_suffix(path.suffix + ".tmp")
+    torch.jit.save(scripted, str(tmp), _extra_files={METADATA_FILE: json.dumps(meta, indent=1, default=_plain)})
+    tmp.replace(path)
+    return path
+
+
+def _plain(value: Any) -> Any:
+    if isinstance(value, (np.floating, np.integer)):
+        return value.item()
+    if isinstance(value, np.ndarray):
+        return value.tolist()
+    if isinstance(value, Path):
+        return str(value)
+    raise TypeError(f"not JSON-serialisable: {type(value).__name__}")
+
+
+def resolve_policy_path(name_or_path: str | Path) -> Path:
+    """``"default"`` (or any name of a shipped policy) -> its file; else the path itself."""
+    text = str(name_or_path)
+    shipped = POLICY_DIR / f"{text}.pt"
+    if "/" not in text and not text.endswith(".pt") and shipped.exists():
+        return shipped
+    if "/" not in text and not text.endswith(".pt"):
+        names = sorted(p.stem for p in POLICY_DIR.glob("*.pt"))
+        raise PolicyFileError(f"no shipped policy named {text!r}; shipped: {names}")
+    return Path(text)
+
+
+@dataclass
+class LoadedPolicy:
+    """A validated policy: call it on a numpy batch of observations to get actions."""
+
+    module: torch.jit.ScriptModule
+    metadata: dict[str, Any]
+    path: Path
+
+    @property
+    def observation_set(self) -> str:
+        return self.metadata["observation_set"]
+
+    @property
+    def observation_size(self) -> int:
+        return len(self.metadata["observation"]["features"])
+
+    def __call__(self, obs: np.ndarray) -> np.ndarray:
+        """Actions (B, 2) float32 in [-1, 1] for observations (B, n) (or (n,) -> (2,))."""
+        array = np.asarray(obs, dtype=np.float32)
+        single = array.ndim == 1
+        if single:
+            array = array[None]
+        if array.ndim != 2 or array.shape[1] != self.observation_size:
+            raise ValueError(
+                f"policy {self.path.name} expects observations of shape (B, {self.observation_size}) "
+                f"({self.observation_set}), got {np.asarray(obs).shape}"
+            )
+        with torch.no_grad():
+            actions = self.module(torch.from_numpy(np.ascontiguousarray(array))).numpy()
+        return actions[0] if single else actions
+
+    def check_matches(self, observation_set: str, observation_size: int) -> None:
+        """Refuse a policy made for another observation set or size."""
+        if self.observation_set != observation_set or self.observation_size != observation_size:
+            raise PolicyFileError(
+                f"policy {self.path} was trained on {self.observation_set} ({self.observation_size} inputs), "
+                f"but the environment gives {observation_set} ({observation_size} inputs)"
+            )
+
+
+def read_metadata(path: str | Path) -> dict[str, Any]:
+    """The metadata of a policy file without loading the network."""
+    path = resolve_policy_path(path)
+    try:
+        with zipfile.ZipFile(path) as archive:
+            names = [n for n in archive.namelist() if n.endswith(f"extra/{METADATA_FILE}")]
+            if not names:
+                raise PolicyFileError(f"{path} is a TorchScript archive without {METADATA_FILE}: not a policy file")
+            meta = json.loads(archive.read(names[0]))
+    except FileNotFoundError:
+        raise PolicyFileError(f"policy file {path} does not exist") from None
+    except (zipfile.BadZipFile, OSError) as exc:
+        raise PolicyFileError(f"{path} is not a TorchScript policy file (corrupt or wrong format: {exc})") from None
+    except json.JSONDecodeError as exc:
+        raise PolicyFileError(f"{path}: {METADATA_FILE} is not valid JSON ({exc})") from None
+    _check_metadata(meta, path)
+    return meta
+
+
+def _check_metadata(meta: Any, path: Path) -> None:
+    if not isinstance(meta, dict) or meta.get("format") != FORMAT_NAME:
+        raise PolicyFileError(f"{path}: metadata does not describe a {FORMAT_NAME} file")
+    if meta.get("format_version") != FORMAT_VERSION:
+        raise PolicyFileError(f"{path}: format version {meta.get('format_version')!r}, this code reads {FORMAT_VERSION}")
+    missing = [k for k in REQUIRED_KEYS if k not in meta]
+    if missing:
+        raise PolicyFileError(f"{path}: metadata lacks {missing}")
+    obs = meta["observation"]
+    if not isinstance(obs, dict) or len(obs.get("features", [])) != len(obs.get("scales", [])):
+        raise PolicyFileError(f"{path}: metadata 'observation' must list matching features and scales")
+
+
+def load_policy(path: str | Path = "default") -> LoadedPolicy:
+    """Load and validate a policy file (``"default"`` is the shipped E1 policy).
+
+    Checks: a TorchScript archive, metadata of this format, and a probe batch (zeros and
+    +-clip) that gives finite actions of shape (B, 2) in [-1, 1]. Anything else raises
+    :class:`PolicyFileError` with the reason.
+    """
+    path = resolve_policy_path(path)
+    meta = read_metadata(path)
+    try:
+        module = torch.jit.load(str(path), map_location="cpu")
+    except Exception as exc:  # torch raises RuntimeError and friends for corrupt archives
+        raise PolicyFileError(f"{path} could not be loaded as TorchScript: {exc}") from None
+    policy = LoadedPolicy(module.eval(), meta, path)
+    n, clip = policy.observation_size, float(meta["observation"].get("clip", 10.0))
+    probe = np.stack([np.zeros(n), np.full(n, clip), np.full(n, -clip)]).astype(np.float32)
+    try:
+        actions = policy(probe)
+    except Exception as exc:
+        raise PolicyFileError(f"{path}: the network fails on a probe of {n} inputs: {exc}") from None
+    if actions.shape != (3, 2) or not np.all(np.isfinite(actions)) or np.abs(actions).max() > 1.0 + 1e-6:
+        raise PolicyFileError(f"{path}: probe actions must be finite, of shape (B, 2), in [-1, 1]; got {actions!r}")
+    return policy

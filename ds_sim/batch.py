@@ -1,0 +1,275 @@
+"""The batched episode engine behind both Gymnasium environments.
+
+One :class:`SoaringBatch` holds B independent episodes as plain arrays and advances all of them
+one decision (k = 4 physics steps, the action held) per call. Each episode has its own random
+generator, so episode i of a batch seeded with s is the episode a single environment seeded
+with s + i would fly.
+
+Episode end, checked after every physics step (the state then stays where it ended):
+success when the bird is within 2 l_c of the target (horizontal distance), crash when z < z_min
+or the state leaves the model's validity (u <= u_min, |theta| >= theta_limit, non-finite),
+timeout after N decisions.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import numpy as np
+
+from ds_sim.config import EnvConfig, ScenarioRanges
+from ds_sim.dynamics import (
+    STATE_NAMES,
+    AeroControls,
+    energy,
+    euler_step,
+    ground_velocity,
+    harvest_rate,
+    load_factor,
+)
+from ds_sim.observations import build_observation, observation_spec
+from ds_sim.rewards import RewardFunction, RewardTerms
+from ds_sim.scenario import DRAWS_PER_RESET, Scenario, apply_options, sample_scenarios, validate_options
+from ds_sim.wind import WindParams, WindSample, make_wind_field
+
+OUTCOMES = np.array(["", "success", "crash", "timeout"])
+RUNNING, SUCCESS, CRASH, TIMEOUT = 0, 1, 2, 3
+CRASH_REASONS = np.array(
+    ["", "altitude below z_min", "airspeed at or below u_min", "flight-path angle beyond theta_limit", "non-finite state"]
+)
+_ALTITUDE, _AIRSPEED, _STEEP, _NONFINITE = 1, 2, 3, 4
+
+
+class SoaringBatch:
+    """B glider episodes advanced together; see the module docstring for the episode rules."""
+
+    def __init__(self, config: EnvConfig, num_envs: int) -> None:
+        config.validate()
+        if num_envs < 1:
+            raise ValueError(f"num_envs must be >= 1, got {num_envs}")
+        self.config = config
+        self.num_envs = n = num_envs
+        self.glider = config.glider
+        self.spec = observation_spec(config)
+        self.wind_field = make_wind_field(config)
+        self.reward_fn = RewardFunction(config)
+        self.ranges: ScenarioRanges = config.scenario
+        self.bank_limit = math.radians(self.glider.bank_limit_deg)
+        self.cl_half_span = 0.5 * (self.glider.cl_max - self.glider.cl_min)
+        self.rngs = [np.random.default_rng() for _ in range(n)]
+        self.state = np.zeros((6, n))
+        self.wind_params = WindParams(np.zeros(n), np.ones(n), np.zeros(n), np.zeros(n))
+        self.psi_t = np.zeros(n)
+        self.target0 = np.zeros((2, n))
+        self.target_velocity = np.zeros((2, n))
+        self.time = np.zeros(n)
+        self.decisions = np.zeros(n, dtype=np.int64)
+        self.bank = np.zeros(n)
+        self.lift_coefficient = np.zeros(n)
+        self.episode = np.full(n, -1, dtype=np.int64)
+        self.clipped_actions = np.zeros(n, dtype=np.int64)
+        self.wind = self.wind_field.sample(self.wind_params, *self.state[3:])
+
+    # ------------------------------------------------------------------ set-up
+    def seed(self, seeds: list[int | None]) -> None:
+        """Give episode slot i the generator of seed ``seeds[i]`` (None: fresh entropy)."""
+        self.use_generators([np.random.default_rng(s) for s in seeds])
+
+    def use_generators(self, rngs: list[np.random.Generator]) -> None:
+        """Give slot i the generator ``rngs[i]`` and restart the episode count."""
+        self.rngs = list(rngs)
+        self.episode[:] = -1
+
+    def set_scenario(self, ranges: ScenarioRanges) -> None:
+        """Curriculum hook: missions sampled from now on use ``ranges``."""
+        ranges.validate()
+        self.ranges = ranges
+
+    def reset_slots(self, index: np.ndarray, options: dict[str, Any] | None = None) -> None:
+        """Start new episodes in the slots ``index`` (options pin values, one slot only)."""
+        index = np.asarray(index, dtype=np.int64)
+        clean = validate_options(options)
+        if clean and index.size != 1:
+            raise ValueError("reset options pin one episode: give them to one slot at a time")
+        draws = np.stack([self.rngs[i].random(DRAWS_PER_RESET) for i in index])
+        scenario = sample_scenarios(self.config, draws, self.ranges)
+        if clean:
+            scenario = apply_options(self.config, scenario, draws, clean)
+        self._install(index, scenario)
+
+    def _install(self, index: np.ndarray, sc: Scenario) -> None:
+        self.state[:, index] = sc.state
+        self.wind_params.assign(index, sc.wind)
+        self.psi_t[index] = sc.psi_t
+        self.target0[0, index], self.target0[1, index] = sc.target_x, sc.target_y
+        self.target_velocity[0, index], self.target_velocity[1, index] = sc.target_vx, sc.target_vy
+        self.time[index] = 0.0
+        self.decisions[index] = 0
+        self.bank[index] = sc.bank
+        self.lift_coefficient[index] = sc.lift_coefficient
+        self.episode[index] += 1
+        self.clipped_actions[index] = 0
+        fresh = self.wind_field.sample(sc.wind, sc.state[3], sc.state[4], sc.state[5])
+        for name in ("wx", "wy", "dz_x", "dz_y", "dx_x", "dx_y", "dy_x", "dy_y"):
+            column = getattr(self.wind, name)
+            if column is not None:
+                column[index] = getattr(fresh, name)
+
+    # ------------------------------------------------------------------ queries
+    def target(self, time: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+        """Target position (m, Earth frame) at each episode's time (moving targets move)."""
+        t = self.time if time is None else time
+        return self.target0[0] + self.target_velocity[0] * t, self.target0[1] + self.target_velocity[1] * t
+
+    def distance_to_target(self, state: np.ndarray, time: np.ndarray) -> np.ndarray:
+        tx, ty = self.target(time)
+        return np.hypot(tx - state[3], ty - state[4])
+
+    def observe(self, index: np.ndarray | None = None) -> np.ndarray:
+        """Observations (B, size) float32 of the current state; with ``index``, of those slots."""
+        sel = slice(None) if index is None else index
+        state = self.state[:, sel]
+        wind = self.wind if index is None else _take(self.wind, index)
+        tx, ty = self.target()
+        noise = None
+        if self.config.obs_noise > 0:
+            slots = range(self.num_envs) if index is None else index
+            noise = self.config.obs_noise * np.stack([self.rngs[i].standard_normal(self.spec.size) for i in slots])
+        obs = build_observation(self.spec, state, wind, tx[sel], ty[sel], noise)
+        return np.nan_to_num(obs, nan=0.0, posinf=self.spec.clip, neginf=-self.spec.clip)
+
+    def describe(self, index: np.ndarray | None = None) -> dict[str, Any]:
+        """Info entries of the current state (arrays over the slots)."""
+        sel = slice(None) if index is None else index
+        state = self.state[:, sel]
+        wind = self.wind if index is None else _take(self.wind, index)
+        vx, vy, _ = ground_velocity(state, wind)
+        tx, ty = self.target()
+        dx, dy = tx[sel] - state[3], ty[sel] - state[4]
+        distance = np.hypot(dx, dy)
+        cl = self.lift_coefficient[sel]
+        return {
+            "state": {name: state[i].copy() for i, name in enumerate(STATE_NAMES)},
+            "wind": {"x": wind.wx.copy(), "y": wind.wy.copy(), "shear": wind.shear},
+            "bank": self.bank[sel].copy(),
+            "lift_coefficient": cl.copy(),
+            "load_factor": load_factor(state, cl, self.glider),
+            "energy": energy(state, self.glider),
+            "harvest_rate": harvest_rate(state, wind, self.glider),
+            "v_net": (vx * dx + vy * dy) / np.maximum(distance, 1e-9),
+            "distance": distance,
+            "target": {"x": tx[sel].copy(), "y": ty[sel].copy()},
+            "time": self.time[sel].copy(),
+            "decision": self.decisions[sel].copy(),
+            "episode": self.episode[sel].copy(),
+            "psi_t": self.psi_t[sel].copy(),
+            "wind_params": {
+                "w_ref": self.wind_params.w_ref[sel].copy(),
+                "delta": self.wind_params.delta[sel].copy(),
+                "z0": self.wind_params.z0[sel].copy(),
+                "psi_w": self.wind_params.psi_w[sel].copy(),
+            },
+        }
+
+    # ------------------------------------------------------------------ stepping
+    def check_actions(self, action: np.ndarray) -> np.ndarray:
+        """Validate a (B, 2) action batch: non-finite raises, out-of-range is clipped and counted."""
+        action = np.asarray(action, dtype=np.float64)
+        if action.shape != (self.num_envs, 2):
+            raise ValueError(f"actions must have shape ({self.num_envs}, 2), got {action.shape}")
+        finite = np.isfinite(action).all(axis=1)
+        if not finite.all():
+            i = int(np.flatnonzero(~finite)[0])
+            raise ValueError(
+                f"non-finite action {action[i].tolist()} for env {i}, episode {int(self.episode[i])} "
+                f"(decision {int(self.decisions[i])}); actions must be finite numbers in [-1, 1]"
+            )
+        outside = (np.abs(action) > 1.0).any(axis=1)
+        if outside.any():
+            self.clipped_actions += outside
+            action = np.clip(action, -1.0, 1.0)
+        self.last_clipped = outside
+        return action
+
+    def step(self, action: np.ndarray) -> dict[str, Any]:
+        """Advance every episode one decision. Returns raw results: ``reward``, ``terminated``,
+        ``truncated``, ``outcome`` code, ``crash_reason`` code, ``info`` (pre-reset)."""
+        action = self.check_actions(action)
+        g = self.glider
+        self.bank = self.bank_limit * action[:, 0]
+        self.lift_coefficient = g.cl_min + self.cl_half_span * (action[:, 1] + 1.0)
+        controls = AeroControls.from_controls(self.bank, self.lift_coefficient, g)
+        n = self.num_envs
+        state0, time0 = self.state, self.time
+        energy0 = energy(state0, g)
+        distance0 = self.distance_to_target(state0, time0)
+        radius2 = self.config.target_radius**2
+        theta_limit = math.radians(self.config.theta_limit_deg)
+        code = np.zeros(n, dtype=np.int8)
+        reason = np.zeros(n, dtype=np.int8)
+        state, time, wind = state0, time0, self.wind
+        ended = None
+        dt = g.t_sim
+        with np.errstate(all="ignore"):
+            for _ in range(g.steps_per_decision):
+                new_state, _ = euler_step(state, controls, self.wind_field, self.wind_params, g.gravity, dt, wind)
+                wind = None
+                if ended is None:
+                    time = time + dt
+                else:
+                    new_state[:, ended] = state[:, ended]
+                    time = time + np.where(ended, 0.0, dt)
+                state = new_state
+                tx, ty = self.target(time)
+                success = (tx - state[3]) ** 2 + (ty - state[4]) ** 2 <= radius2
+                low = ~(state[5] >= self.config.z_min)
+                slow = ~(state[0] > self.config.u_min)
+                steep = ~(np.abs(state[1]) < theta_limit)
+                hit = success | low | slow | steep
+                if ended is not None:
+                    hit &= ~ended
+                if hit.any():
+                    code[hit & success] = SUCCESS
+                    crashed = hit & ~success
+                    code[crashed] = CRASH
+                    reason[crashed & steep] = _STEEP
+                    reason[crashed & slow] = _AIRSPEED
+                    reason[crashed & low] = _ALTITUDE
+                    ended = hit if ended is None else ended | hit
+            nonfinite = ~np.isfinite(state).all(axis=0)
+            if nonfinite.any():
+                code[nonfinite] = CRASH
+                reason[nonfinite] = _NONFINITE
+        self.state, self.time = state, time
+        self.decisions += 1
+        timeout = (code == RUNNING) & (self.decisions >= self.config.max_decisions)
+        code[timeout] = TIMEOUT
+        self.wind = self.wind_field.sample(self.wind_params, state[3], state[4], state[5])
+        info = self.describe()
+        terms = RewardTerms(
+            harvest_rate=info["harvest_rate"],
+            v_net=info["v_net"],
+            airspeed=state[0],
+            energy_change=info["energy"] - energy0,
+            progress=distance0 - info["distance"],
+            load_factor=info["load_factor"],
+        )
+        reward = self.reward_fn.step(terms, code == SUCCESS, code == CRASH, timeout)
+        reward = np.nan_to_num(reward, nan=self.config.weights.crash)
+        info["action_clipped"] = self.last_clipped
+        info["clipped_actions"] = self.clipped_actions.copy()
+        info["outcome"] = OUTCOMES[code]
+        info["crash_reason"] = CRASH_REASONS[reason]
+        return {
+            "reward": reward,
+            "terminated": (code == SUCCESS) | (code == CRASH),
+            "truncated": timeout,
+            "info": info,
+        }
+
+
+def _take(wind: WindSample, index: np.ndarray) -> WindSample:
+    pick = {name: (None if getattr(wind, name) is None else getattr(wind, name)[index])
+            for name in ("wx", "wy", "dz_x", "dz_y", "dx_x", "dx_y", "dy_x", "dy_y")}
+    return WindSample(**pick)

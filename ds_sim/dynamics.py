@@ -1,0 +1,119 @@
+"""3-DOF point-mass glider in a horizontal wind field, batched over episodes.
+
+State s = [u, theta, psi, x, y, z] as an array of shape (6, B): airspeed u (m/s), air-relative
+flight-path angle theta (rad, positive climbing), heading psi (rad, from +x counter-clockwise),
+Earth-fixed position x, y, z (m, z up). Controls: bank angle phi (rad) and lift coefficient C_L.
+
+Equations of motion (reference card, any horizontal wind W = (W_x, W_y, 0)):
+
+    udot     = -D/m - g sin(theta) - cos(theta) (Wdot_x cos(psi) + Wdot_y sin(psi))
+    thetadot = [L cos(phi)/m - g cos(theta) + sin(theta) (Wdot_x cos(psi) + Wdot_y sin(psi))] / u
+    psidot   = [L sin(phi)/m + (Wdot_x sin(psi) - Wdot_y cos(psi))] / (u cos(theta))
+    xdot = u cos(theta) cos(psi) + W_x,  ydot = u cos(theta) sin(psi) + W_y,  zdot = u sin(theta)
+
+with L = rho S u^2 C_L / 2, D = rho S u^2 (C_D0 + K C_L^2) / 2 and Wdot the wind rate felt along
+the ground track. Integrated by explicit Euler at t_sim, float64.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from ds_sim.config import GliderParams
+from ds_sim.wind import WindField, WindParams, WindSample
+
+STATE_NAMES = ("u", "theta", "psi", "x", "y", "z")
+
+
+@dataclass
+class AeroControls:
+    """Per-episode specific forces per unit u^2 (1/m) for held controls, shape (B,).
+
+    ``lift_vertical`` = rho S C_L cos(phi) / (2 m), ``lift_side`` = rho S C_L sin(phi) / (2 m),
+    ``drag`` = rho S C_D / (2 m), so that L cos(phi)/m = lift_vertical u^2, and so on.
+    """
+
+    lift_vertical: np.ndarray
+    lift_side: np.ndarray
+    drag: np.ndarray
+
+    @classmethod
+    def from_controls(cls, bank: np.ndarray, lift_coefficient: np.ndarray, glider: GliderParams) -> "AeroControls":
+        k = 0.5 * glider.air_density * glider.wing_area / glider.mass
+        kl = k * lift_coefficient
+        drag = k * (glider.cd0 + glider.induced_drag_k * lift_coefficient * lift_coefficient)
+        return cls(kl * np.cos(bank), kl * np.sin(bank), drag)
+
+
+def state_derivative(
+    state: np.ndarray, controls: AeroControls, wind: WindSample, gravity: float
+) -> np.ndarray:
+    """ds/dt of shape (6, B) for the state, held controls and the wind sampled at the state."""
+    u, theta, psi = state[0], state[1], state[2]
+    cos_theta, sin_theta = np.cos(theta), np.sin(theta)
+    cos_psi, sin_psi = np.cos(psi), np.sin(psi)
+    u_horizontal = u * cos_theta
+    vx = u_horizontal * cos_psi + wind.wx
+    vy = u_horizontal * sin_psi + wind.wy
+    vz = u * sin_theta
+    rate_x, rate_y = wind.felt_rate(vx, vy, vz)
+    along = rate_x * cos_psi + rate_y * sin_psi  # felt wind rate along the heading
+    across = rate_x * sin_psi - rate_y * cos_psi
+    u2 = u * u
+    derivative = np.empty_like(state)
+    derivative[0] = -controls.drag * u2 - gravity * sin_theta - cos_theta * along
+    derivative[1] = (controls.lift_vertical * u2 - gravity * cos_theta + sin_theta * along) / u
+    derivative[2] = (controls.lift_side * u2 + across) / u_horizontal
+    derivative[3] = vx
+    derivative[4] = vy
+    derivative[5] = vz
+    return derivative
+
+
+def euler_step(
+    state: np.ndarray,
+    controls: AeroControls,
+    wind_field: WindField,
+    wind_params: WindParams,
+    gravity: float,
+    dt: float,
+    wind: WindSample | None = None,
+) -> tuple[np.ndarray, WindSample]:
+    """One explicit Euler step of length ``dt`` (s). ``wind`` may pass the wind already sampled at
+    ``state``. Returns the new state and the wind sampled at the *old* state."""
+    if wind is None:
+        wind = wind_field.sample(wind_params, state[3], state[4], state[5])
+    return state + dt * state_derivative(state, controls, wind, gravity), wind
+
+
+def energy(state: np.ndarray, glider: GliderParams) -> np.ndarray:
+    """Air-relative total energy e = m u^2 / 2 + m g z in J."""
+    return glider.mass * (0.5 * state[0] ** 2 + glider.gravity * state[5])
+
+
+def harvest_rate(state: np.ndarray, wind: WindSample, glider: GliderParams) -> np.ndarray:
+    """Energy harvest from the wind, -m u cos(theta) (Wdot_x cos psi + Wdot_y sin psi), in W.
+
+    In the uniform logistic layer this is -(1/2) m u^2 sigma sin(2 theta) cos(psi - psi_w):
+    positive climbing into the wind or descending with it.
+    """
+    u, theta, psi = state[0], state[1], state[2]
+    cos_theta = np.cos(theta)
+    cos_psi, sin_psi = np.cos(psi), np.sin(psi)
+    u_h = u * cos_theta
+    rate_x, rate_y = wind.felt_rate(u_h * cos_psi + wind.wx, u_h * sin_psi + wind.wy, u * np.sin(theta))
+    return -glider.mass * u_h * (rate_x * cos_psi + rate_y * sin_psi)
+
+
+def load_factor(state: np.ndarray, lift_coefficient: np.ndarray, glider: GliderParams) -> np.ndarray:
+    """n = L / (m g) = (u / v_c)^2 C_L (dimensionless)."""
+    return (state[0] / glider.v_c) ** 2 * lift_coefficient
+
+
+def ground_velocity(state: np.ndarray, wind: WindSample) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Ground velocity (v_x, v_y, v_z) in m/s, Earth frame."""
+    u, theta, psi = state[0], state[1], state[2]
+    u_h = u * np.cos(theta)
+    return u_h * np.cos(psi) + wind.wx, u_h * np.sin(psi) + wind.wy, u * np.sin(theta)

@@ -1,0 +1,148 @@
+"""Observation sets of the paper's Table 1, their frames and their scaling.
+
+Frames: the geocentric frame (subscript g) is Earth-fixed. The egocentric frame (subscript e)
+has x_e along the horizontal projection of the airspeed vector (the heading psi), y_e towards
+the left wing (psi + 90 deg) and shares the vertical axis z. A horizontal vector (a_x, a_y) in
+the Earth frame has egocentric components a_x,e = a_x cos psi + a_y sin psi and
+a_y,e = -a_x sin psi + a_y cos psi.
+
+Scaling (stored in every checkpoint): each raw feature is divided by its scale, then the vector
+is clipped to +-obs_clip (10). Displacements to the target by d_t, altitude by 5 m, speeds and
+wind by v_c, shear by sigma_ref = 20 / (4 * 0.55) 1/s (the largest shear of the training
+range), angle encodings (sin, cos) by 1.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from ds_sim.config import EnvConfig
+from ds_sim.wind import WindSample
+
+OBSERVATION_SETS: dict[str, tuple[str, ...]] = {
+    "E1": ("dx_e", "dy_e", "z", "u_x_e", "u_z", "w_x_e", "w_y_e", "sigma"),
+    "E2": ("dx_e", "dy_e", "z", "u_x_e", "u_z", "w_x_e", "w_y_e"),
+    "E3": ("dx_e", "dy_e", "z", "v_x_e", "v_y_e", "u_z", "w_x_e", "w_y_e", "sigma"),
+    "E4": ("dx_e", "dy_e", "z", "u_x_e", "u_z", "w", "sin_psi_w_e", "cos_psi_w_e", "sigma"),
+    "G1": ("dx_g", "dy_g", "z", "u_x_g", "u_y_g", "u_z", "w_x_g", "w_y_g", "sigma"),
+    "E0": ("dx_e", "dy_e", "z", "u_x_e", "u_z"),
+    "E0'": ("dx_e", "dy_e", "z", "w_x_e", "w_y_e"),
+}
+
+FEATURE_UNITS: dict[str, str] = {
+    "dx_e": "m", "dy_e": "m", "dx_g": "m", "dy_g": "m", "z": "m",
+    "u_x_e": "m/s", "u_z": "m/s", "u_x_g": "m/s", "u_y_g": "m/s",
+    "v_x_e": "m/s", "v_y_e": "m/s",
+    "w_x_e": "m/s", "w_y_e": "m/s", "w_x_g": "m/s", "w_y_g": "m/s", "w": "m/s",
+    "sin_psi_w_e": "1", "cos_psi_w_e": "1", "sigma": "1/s",
+}
+
+ALTITUDE_SCALE = 5.0  # m
+SHEAR_SCALE = 20.0 / (4.0 * 0.55)  # 1/s
+
+
+@dataclass(frozen=True)
+class ObservationSpec:
+    """Which features, in which order, and the scale each raw value is divided by."""
+
+    name: str
+    features: tuple[str, ...]
+    scales: tuple[float, ...]
+    clip: float
+
+    @property
+    def size(self) -> int:
+        return len(self.features)
+
+    def to_dict(self) -> dict:
+        return {
+            "name": self.name,
+            "features": list(self.features),
+            "scales": list(self.scales),
+            "units": [FEATURE_UNITS[f] for f in self.features],
+            "clip": self.clip,
+        }
+
+
+def observation_spec(config: EnvConfig) -> ObservationSpec:
+    """The :class:`ObservationSpec` of ``config.observation_set``."""
+    features = OBSERVATION_SETS[config.observation_set]
+    d_t, v_c = config.resolved_target_distance, config.glider.v_c
+    scale_of = {"m": d_t, "m/s": v_c, "1/s": SHEAR_SCALE, "1": 1.0}
+    scales = tuple(ALTITUDE_SCALE if f == "z" else scale_of[FEATURE_UNITS[f]] for f in features)
+    return ObservationSpec(config.observation_set, features, scales, config.obs_clip)
+
+
+def raw_features(
+    state: np.ndarray, wind: WindSample, target_x: np.ndarray, target_y: np.ndarray, names: tuple[str, ...]
+) -> dict[str, np.ndarray]:
+    """Raw (SI) values of the named features for a batch; ``state`` has shape (6, B)."""
+    u, theta, psi, x, y, z = state
+    c, s = np.cos(psi), np.sin(psi)
+    dx_g, dy_g = target_x - x, target_y - y
+    u_h = u * np.cos(theta)
+    out: dict[str, np.ndarray] = {}
+    for name in names:
+        if name == "dx_e":
+            out[name] = dx_g * c + dy_g * s
+        elif name == "dy_e":
+            out[name] = -dx_g * s + dy_g * c
+        elif name == "dx_g":
+            out[name] = dx_g
+        elif name == "dy_g":
+            out[name] = dy_g
+        elif name == "z":
+            out[name] = z
+        elif name == "u_x_e":
+            out[name] = u_h
+        elif name == "u_z":
+            out[name] = u * np.sin(theta)
+        elif name == "u_x_g":
+            out[name] = u_h * c
+        elif name == "u_y_g":
+            out[name] = u_h * s
+        elif name == "v_x_e":
+            out[name] = u_h + wind.wx * c + wind.wy * s
+        elif name == "v_y_e":
+            out[name] = -wind.wx * s + wind.wy * c
+        elif name == "w_x_e":
+            out[name] = wind.wx * c + wind.wy * s
+        elif name == "w_y_e":
+            out[name] = -wind.wx * s + wind.wy * c
+        elif name == "w_x_g":
+            out[name] = wind.wx
+        elif name == "w_y_g":
+            out[name] = wind.wy
+        elif name == "w":
+            out[name] = np.hypot(wind.wx, wind.wy)
+        elif name in ("sin_psi_w_e", "cos_psi_w_e"):
+            angle = np.arctan2(wind.wy, wind.wx) - psi
+            out[name] = np.sin(angle) if name.startswith("sin") else np.cos(angle)
+        elif name == "sigma":
+            out[name] = wind.shear
+        else:
+            raise KeyError(f"unknown observation feature {name!r}")
+    return out
+
+
+def build_observation(
+    spec: ObservationSpec,
+    state: np.ndarray,
+    wind: WindSample,
+    target_x: np.ndarray,
+    target_y: np.ndarray,
+    noise: np.ndarray | None = None,
+) -> np.ndarray:
+    """Scaled, clipped float32 observations of shape (B, spec.size).
+
+    ``noise`` (B, size), if given, is added to the scaled observation before clipping (the paper's
+    o~ = o + xi with o normalised).
+    """
+    values = raw_features(state, wind, target_x, target_y, spec.features)
+    obs = np.stack([values[f] / scale for f, scale in zip(spec.features, spec.scales)], axis=1)
+    if noise is not None:
+        obs = obs + noise
+    np.clip(obs, -spec.clip, spec.clip, out=obs)
+    return obs.astype(np.float32)

@@ -1,0 +1,120 @@
+"""Native batched Gymnasium environment: all episodes advance in one numpy call.
+
+``gymnasium.make_vec("DynamicSoaring-v0", num_envs=N, vectorization_mode="vector_entry_point")``
+returns this class. Spaces, reward and episode rules are those of
+:class:`ds_sim.env.DynamicSoaringEnv`. Autoreset mode SAME_STEP: when episode i ends, ``obs[i]``
+is already the first observation of its next episode, ``info["final_obs"][i]`` is the last
+observation of the one that ended and ``info["final_info"]`` holds that step's info (masks
+``info["_final_obs"]`` and ``info["_final_info"]``); ``info`` itself describes the slots' current
+state, so for a reset slot its new episode.
+
+``reset(seed=s)`` seeds slot i with ``s + i``: slot i then flies exactly the episodes of
+``DynamicSoaringEnv`` reset with seed ``s + i`` and stepped with the same actions.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+from gymnasium import spaces
+from gymnasium.vector import AutoresetMode, VectorEnv
+from gymnasium.vector.utils import batch_space
+
+from ds_sim.batch import SoaringBatch
+from ds_sim.config import EnvConfig, ScenarioRanges, make_config
+from ds_sim.env import action_space, observation_space
+
+
+class DynamicSoaringVectorEnv(VectorEnv):
+    """B dynamic-soaring episodes in one batched simulator (see module docstring)."""
+
+    metadata = {"autoreset_mode": AutoresetMode.SAME_STEP, "render_modes": []}
+
+    def __init__(self, num_envs: int = 1, config: EnvConfig | None = None, **overrides: Any) -> None:
+        self.config = make_config(config, **overrides)
+        self.num_envs = num_envs
+        self.batch = SoaringBatch(self.config, num_envs)
+        self.single_observation_space = observation_space(self.batch.spec)
+        self.single_action_space = action_space()
+        self.observation_space = batch_space(self.single_observation_space, num_envs)
+        self.action_space = batch_space(self.single_action_space, num_envs)
+        self._started = False
+
+    @property
+    def observation_spec(self):
+        return self.batch.spec
+
+    def set_scenario(self, ranges: ScenarioRanges) -> None:
+        """Curriculum hook: episodes that start from now on sample from ``ranges``."""
+        self.batch.set_scenario(ranges)
+
+    def set_psi_t_range(self, low_deg: float, high_deg: float) -> None:
+        """Curriculum hook: target directions of new episodes ~ U[low, high] deg."""
+        from dataclasses import replace
+
+        self.set_scenario(replace(self.batch.ranges, psi_t_range_deg=(float(low_deg), float(high_deg))))
+
+    def reset(
+        self, *, seed: int | list[int | None] | None = None, options: dict[str, Any] | None = None
+    ) -> tuple[np.ndarray, dict[str, Any]]:
+        """Start a new episode in every slot. ``options`` may hold ``{"env": i, ...}`` to pin
+        slot i's mission with the single env's reset options; other slots are sampled."""
+        super().reset(seed=seed)
+        if seed is not None or not self._started:
+            if isinstance(seed, (list, tuple)):
+                seeds = list(seed)
+            else:
+                seeds = [None if seed is None else seed + i for i in range(self.num_envs)]
+            if len(seeds) != self.num_envs:
+                raise ValueError(f"got {len(seeds)} seeds for {self.num_envs} envs")
+            self.batch.seed(seeds)
+        pinned = dict(options or {})
+        slot = pinned.pop("env", None)
+        everything = np.arange(self.num_envs)
+        if pinned:
+            if slot is None:
+                raise ValueError("vector reset options must name the slot they pin: options={'env': i, ...}")
+            others = everything[everything != slot]
+            if others.size:
+                self.batch.reset_slots(others)
+            self.batch.reset_slots(np.array([slot]), pinned)
+        else:
+            self.batch.reset_slots(everything)
+        self._started = True
+        return self.batch.observe(), self.batch.describe()
+
+    def step(self, actions: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, dict[str, Any]]:
+        if not self._started:
+            raise RuntimeError("call reset() before step()")
+        result = self.batch.step(actions)
+        obs = self.batch.observe()
+        terminated, truncated = result["terminated"], result["truncated"]
+        info = result["info"]
+        done = np.flatnonzero(terminated | truncated)
+        if done.size:
+            mask = np.zeros(self.num_envs, dtype=bool)
+            mask[done] = True
+            final_info = _copy_tree(info)
+            final_obs = obs.copy()
+            self.batch.reset_slots(done)
+            obs[done] = self.batch.observe(done)
+            _overwrite(info, self.batch.describe(done), done)
+            info["outcome"][done] = ""
+            info["crash_reason"][done] = ""
+            info["action_clipped"][done] = False
+            info["final_obs"], info["_final_obs"] = final_obs, mask
+            info["final_info"], info["_final_info"] = final_info, mask
+        return obs, result["reward"], terminated, truncated, info
+
+
+def _copy_tree(tree: dict[str, Any]) -> dict[str, Any]:
+    return {k: _copy_tree(v) if isinstance(v, dict) else v.copy() for k, v in tree.items()}
+
+
+def _overwrite(tree: dict[str, Any], sub: dict[str, Any], index: np.ndarray) -> None:
+    for key, value in sub.items():
+        if isinstance(value, dict):
+            _overwrite(tree[key], value, index)
+        else:
+            tree[key][index] = value

@@ -1,0 +1,38 @@
+"""soaring-autopilot: learned dynamic soaring, from the physics to a ROS 2 autopilot stack."""
+
+from setuptools import setup
+
+PACKAGES = ["ds_sim", "ds_policy", "ds_mission", "ds_msgs_py"]
+
+setup(
+    name="soaring-autopilot",
+    version="0.1.0",
+    description="Learning step-level dynamic soaring in shear flow: simulator, RL, evaluation, ROS 2 stack",
+    license="Apache-2.0",
+    python_requires=">=3.10",
+    packages=PACKAGES,
+    package_data={"ds_policy": ["policies/*.pt", "policies/*.json", "policies/*.md"]},
+    data_files=[
+        *[("share/ament_index/resource_index/packages", [f"resource/{p}"]) for p in PACKAGES],
+        ("share/soaring_autopilot", ["package.xml"]),
+    ],
+    install_requires=[
+        "numpy>=1.26",
+        "scipy>=1.11",
+        "matplotlib>=3.8",
+        "gymnasium==1.4.0",
+        "torch==2.13.0",
+        "ros-rclpy==7.1.6",
+        "ros-rmw-fastrtps-cpp==8.4.3",
+        "ros-common-interfaces==5.3.6",
+        "rosbags==0.11.9",
+        "mcap==1.6.0",
+        "casadi==3.8.2",
+        "ray[default]==2.61.0",
+        "tqdm>=4.66",
+    ],
+    extras_require={"test": ["pytest>=8"]},
+    entry_points={
+        "console_scripts": [],
+    },
+)
