@@ -192,70 +192,86 @@ class SoaringBatch:
         self.last_clipped = outside
         return action
 
-    def step(self, action: np.ndarray) -> dict[str, Any]:
-        """Advance every episode one decision. Returns raw results: ``reward``, ``terminated``,
-        ``truncated``, ``outcome`` code, ``crash_reason`` code, ``info`` (pre-reset)."""
+    def set_controls(self, action: np.ndarray) -> None:
+        """Validate a (B, 2) action batch and hold its bank angle and lift coefficient
+        (phi = 80 deg a[0], C_L = -0.2 + 0.85 (a[1] + 1))."""
         action = self.check_actions(action)
         g = self.glider
         self.bank = self.bank_limit * action[:, 0]
         self.lift_coefficient = g.cl_min + self.cl_half_span * (action[:, 1] + 1.0)
-        controls = AeroControls.from_controls(self.bank, self.lift_coefficient, g)
-        n = self.num_envs
-        state0, time0 = self.state, self.time
-        energy0 = energy(state0, g)
-        distance0 = self.distance_to_target(state0, time0)
-        radius2 = self.config.target_radius**2
-        theta_limit = math.radians(self.config.theta_limit_deg)
-        code = np.zeros(n, dtype=np.int8)
-        reason = np.zeros(n, dtype=np.int8)
-        state, time, wind = state0, time0, self.wind
-        ended = None
-        dt = g.t_sim
+        self._controls = AeroControls.from_controls(self.bank, self.lift_coefficient, g)
+
+    def begin_decision(self) -> None:
+        """Remember where the decision starts (for Delta e, Delta d) and clear the end flags."""
+        self._energy0 = energy(self.state, self.glider)
+        self._distance0 = self.distance_to_target(self.state, self.time)
+        self._code = np.zeros(self.num_envs, dtype=np.int8)
+        self._reason = np.zeros(self.num_envs, dtype=np.int8)
+        self._ended: np.ndarray | None = None
+
+    def physics_step(self) -> np.ndarray:
+        """One explicit Euler step of t_sim with the held controls for every running episode;
+        episodes that ended earlier in this decision stay where they ended. Returns the mask of
+        episodes that ended at this step."""
+        g = self.glider
+        ended = self._ended
         with np.errstate(all="ignore"):
-            for _ in range(g.steps_per_decision):
-                new_state, _ = euler_step(state, controls, self.wind_field, self.wind_params, g.gravity, dt, wind)
-                wind = None
-                if ended is None:
-                    time = time + dt
-                else:
-                    new_state[:, ended] = state[:, ended]
-                    time = time + np.where(ended, 0.0, dt)
-                state = new_state
-                tx, ty = self.target(time)
-                success = (tx - state[3]) ** 2 + (ty - state[4]) ** 2 <= radius2
-                low = ~(state[5] >= self.config.z_min)
-                slow = ~(state[0] > self.config.u_min)
-                steep = ~(np.abs(state[1]) < theta_limit)
-                hit = success | low | slow | steep
-                if ended is not None:
-                    hit &= ~ended
-                if hit.any():
-                    code[hit & success] = SUCCESS
-                    crashed = hit & ~success
-                    code[crashed] = CRASH
-                    reason[crashed & steep] = _STEEP
-                    reason[crashed & slow] = _AIRSPEED
-                    reason[crashed & low] = _ALTITUDE
-                    ended = hit if ended is None else ended | hit
-            nonfinite = ~np.isfinite(state).all(axis=0)
-            if nonfinite.any():
-                code[nonfinite] = CRASH
-                reason[nonfinite] = _NONFINITE
-        self.state, self.time = state, time
+            new_state, _ = euler_step(self.state, self._controls, self.wind_field, self.wind_params,
+                                      g.gravity, g.t_sim, self.wind)
+            if ended is None:
+                self.time = self.time + g.t_sim
+            else:
+                new_state[:, ended] = self.state[:, ended]
+                self.time = self.time + np.where(ended, 0.0, g.t_sim)
+            self.state = new_state
+            self.wind = self.wind_field.sample(self.wind_params, new_state[3], new_state[4], new_state[5])
+            success, low, slow, steep = self.end_conditions()
+        hit = success | low | slow | steep
+        if ended is not None:
+            hit &= ~ended
+        if hit.any():
+            self._code[hit & success] = SUCCESS
+            crashed = hit & ~success
+            self._code[crashed] = CRASH
+            self._reason[crashed & steep] = _STEEP
+            self._reason[crashed & slow] = _AIRSPEED
+            self._reason[crashed & low] = _ALTITUDE
+            self._ended = hit if ended is None else ended | hit
+        return hit
+
+    def end_conditions(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """Masks (success, below z_min, airspeed <= u_min, |theta| >= limit) of the current state;
+        NaN counts as a crash."""
+        state = self.state
+        tx, ty = self.target()
+        success = (tx - state[3]) ** 2 + (ty - state[4]) ** 2 <= self.config.target_radius**2
+        low = ~(state[5] >= self.config.z_min)
+        slow = ~(state[0] > self.config.u_min)
+        steep = ~(np.abs(state[1]) < math.radians(self.config.theta_limit_deg))
+        return success, low, slow, steep
+
+    def finish_decision(self) -> dict[str, Any]:
+        """Close the decision: timeouts, rewards and info. Returns ``reward``, ``terminated``,
+        ``truncated`` and ``info`` (outcome names and crash reasons included)."""
+        code, reason = self._code, self._reason
+        nonfinite = ~np.isfinite(self.state).all(axis=0)
+        if nonfinite.any():
+            code[nonfinite] = CRASH
+            reason[nonfinite] = _NONFINITE
         self.decisions += 1
         timeout = (code == RUNNING) & (self.decisions >= self.config.max_decisions)
         code[timeout] = TIMEOUT
-        self.wind = self.wind_field.sample(self.wind_params, state[3], state[4], state[5])
         info = self.describe()
         terms = RewardTerms(
             harvest_rate=info["harvest_rate"],
             v_net=info["v_net"],
-            airspeed=state[0],
-            energy_change=info["energy"] - energy0,
-            progress=distance0 - info["distance"],
+            airspeed=self.state[0],
+            energy_change=info["energy"] - self._energy0,
+            progress=self._distance0 - info["distance"],
             load_factor=info["load_factor"],
         )
-        reward = self.reward_fn.step(terms, code == SUCCESS, code == CRASH, timeout)
+        with np.errstate(all="ignore"):
+            reward = self.reward_fn.step(terms, code == SUCCESS, code == CRASH, timeout)
         reward = np.nan_to_num(reward, nan=self.config.weights.crash)
         info["action_clipped"] = self.last_clipped
         info["clipped_actions"] = self.clipped_actions.copy()
@@ -267,6 +283,14 @@ class SoaringBatch:
             "truncated": timeout,
             "info": info,
         }
+
+    def step(self, action: np.ndarray) -> dict[str, Any]:
+        """Advance every episode one decision: hold the action for k physics steps."""
+        self.set_controls(action)
+        self.begin_decision()
+        for _ in range(self.glider.steps_per_decision):
+            self.physics_step()
+        return self.finish_decision()
 
 
 def _take(wind: WindSample, index: np.ndarray) -> WindSample:
