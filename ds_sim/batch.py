@@ -69,6 +69,7 @@ class SoaringBatch:
         self.lift_coefficient = np.zeros(n)
         self.episode = np.full(n, -1, dtype=np.int64)
         self.clipped_actions = np.zeros(n, dtype=np.int64)
+        self.oversampled = np.zeros(n, dtype=bool)
         self.wind = self.wind_field.sample(self.wind_params, *self.state[3:])
 
     # ------------------------------------------------------------------ set-up
@@ -110,6 +111,7 @@ class SoaringBatch:
         self.lift_coefficient[index] = sc.lift_coefficient
         self.episode[index] += 1
         self.clipped_actions[index] = 0
+        self.oversampled[index] = sc.oversampled
         fresh = self.wind_field.sample(sc.wind, sc.state[3], sc.state[4], sc.state[5])
         for name in ("wx", "wy", "dz_x", "dz_y", "dx_x", "dx_y", "dy_x", "dy_y"):
             column = getattr(self.wind, name)
@@ -164,6 +166,7 @@ class SoaringBatch:
             "decision": self.decisions[sel].copy(),
             "episode": self.episode[sel].copy(),
             "psi_t": self.psi_t[sel].copy(),
+            "oversampled": self.oversampled[sel].copy(),
             "wind_params": {
                 "w_ref": self.wind_params.w_ref[sel].copy(),
                 "delta": self.wind_params.delta[sel].copy(),

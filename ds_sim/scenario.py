@@ -9,7 +9,7 @@ the episode's own generator, so options that pin some values leave the others un
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, fields
+from dataclasses import dataclass, fields, replace
 from typing import Any, Mapping
 
 import numpy as np
@@ -46,6 +46,7 @@ class Scenario:
     target_vy: np.ndarray
     bank: np.ndarray
     lift_coefficient: np.ndarray
+    oversampled: np.ndarray  # bool: drawn from the weak-wind or psi_t-edge share, not uniformly
 
 
 def _lerp(bounds: tuple[float, float], unit: np.ndarray) -> np.ndarray:
@@ -98,6 +99,7 @@ def sample_scenarios(config: EnvConfig, draws: np.ndarray, ranges: ScenarioRange
         target_vy=speed * np.sin(heading),
         bank=np.radians(_lerp(r.phi0_range_deg, d[14])),
         lift_coefficient=_lerp(r.cl0_range, d[13]),
+        oversampled=(d[1] < r.weak_wind_fraction) | (d[6] < r.psi_t_edge_fraction),
     )
 
 
@@ -182,8 +184,6 @@ def apply_options(config: EnvConfig, scenario: Scenario, draws: np.ndarray, opti
         pinned["z0_over_delta_range"] = (options["z0"] / delta, options["z0"] / delta)
     cfg = config
     if "target_distance" in options:
-        from dataclasses import replace
-
         cfg = replace(config, target_distance=options["target_distance"])
     out = sample_scenarios(cfg, draws, ScenarioRanges(**pinned))
     if "z0" in options:

@@ -14,10 +14,10 @@ state, so for a reset slot its new episode.
 
 from __future__ import annotations
 
+from dataclasses import replace
 from typing import Any
 
 import numpy as np
-from gymnasium import spaces
 from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 
@@ -51,8 +51,6 @@ class DynamicSoaringVectorEnv(VectorEnv):
 
     def set_psi_t_range(self, low_deg: float, high_deg: float) -> None:
         """Curriculum hook: target directions of new episodes ~ U[low, high] deg."""
-        from dataclasses import replace
-
         self.set_scenario(replace(self.batch.ranges, psi_t_range_deg=(float(low_deg), float(high_deg))))
 
     def reset(

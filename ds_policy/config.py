@@ -1,0 +1,209 @@
+"""Training configuration: every hyperparameter named once, grouped in typed dataclasses.
+
+A *profile* is a named :class:`TrainConfig`. ``paper`` is the paper's SAC recipe (Methods,
+"Algorithm"); the others are the CPU-fast paths measured on this 2-core machine (see
+docs/training.md for what each changes and why).
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass, field, fields, replace
+from typing import Any
+
+
+@dataclass(frozen=True)
+class EnvSettings:
+    """The training environment (keyword arguments of ``DynamicSoaring-v0``) and its batch size."""
+
+    observation_set: str = "E1"
+    reward: str = "rwd1"
+    num_envs: int = 1024
+    z_min: float = 0.5
+    max_decisions: int = 2000
+    weak_wind_fraction: float = 0.3  # share of episodes with w_ref ~ weak_wind_range
+    weak_wind_range: tuple[float, float] = (6.0, 10.0)
+    psi_t_edge_fraction: float = 0.3  # share of episodes at the ends of the psi_t range
+    psi_t_edge_width: float = 0.3
+
+
+@dataclass(frozen=True)
+class CurriculumConfig:
+    """psi_t range: start at ``start_deg``, widen by ``step_deg`` on each side whenever the
+    success rate over the last ``window`` uniformly sampled episodes of the stage reaches
+    ``threshold``, up to ``final_deg``."""
+
+    start_deg: tuple[float, float] = (80.0, 100.0)
+    final_deg: tuple[float, float] = (-20.0, 200.0)
+    step_deg: float = 10.0
+    threshold: float = 0.8
+    window: int = 2000
+
+
+@dataclass(frozen=True)
+class NetworkConfig:
+    """MLP sizes and activation; ``log_std_min`` floors the Gaussian's log std (PPO)."""
+
+    actor_hidden: tuple[int, ...] = (128, 128)
+    critic_hidden: tuple[int, ...] = (128, 128)
+    activation: str = "tanh"  # tanh | leaky_relu (slope 0.01)
+    log_std_init: float = -0.5
+    log_std_min: float = -2.5
+
+
+@dataclass(frozen=True)
+class PPOConfig:
+    """Clipped-objective PPO with GAE over the batched env (CleanRL-style)."""
+
+    rollout_steps: int = 64  # T decisions per env per iteration
+    epochs: int = 4
+    minibatch_size: int = 4096
+    learning_rate: float = 3e-4
+    final_learning_rate: float = 3e-5  # linear anneal over total_steps
+    gamma: float = 0.995
+    gae_lambda: float = 0.95
+    clip_coef: float = 0.2
+    value_coef: float = 0.5
+    entropy_coef: float = 0.001
+    max_grad_norm: float = 0.5
+    normalize_returns: bool = True
+
+
+@dataclass(frozen=True)
+class SACConfig:
+    """Soft actor-critic with twin critics, tanh-squashed Gaussian actor, automatic alpha."""
+
+    buffer_size: int = 1_000_000
+    batch_size: int = 256
+    learning_rate: float = 3e-4
+    weight_decay: float = 0.0
+    max_grad_norm: float = 0.0  # 0: no clipping
+    gamma: float = 0.995
+    tau: float = 0.005
+    target_entropy: float = -2.0
+    initial_alpha: float = 0.2
+    updates_per_env_step: float = 2.0  # gradient updates per vector step
+    warmup_steps: int = 20_000  # random actions before learning (environment steps)
+
+
+@dataclass(frozen=True)
+class TrainConfig:
+    """One training run."""
+
+    algorithm: str = "ppo"  # ppo | sac
+    total_steps: int = 60_000_000  # environment decision steps
+    seed: int = 1
+    threads: int = 1
+    env: EnvSettings = field(default_factory=EnvSettings)
+    curriculum: CurriculumConfig = field(default_factory=CurriculumConfig)
+    network: NetworkConfig = field(default_factory=NetworkConfig)
+    ppo: PPOConfig = field(default_factory=PPOConfig)
+    sac: SACConfig = field(default_factory=SACConfig)
+    eval_every_steps: int = 2_000_000
+    eval_episodes: int = 1000
+    eval_seed: int = 900_000  # selection seeds; the final report uses others
+    checkpoint_every_steps: int = 5_000_000
+    log_every_seconds: float = 30.0
+
+    def to_dict(self) -> dict[str, Any]:
+        return asdict(self)
+
+
+def _sac_paper() -> TrainConfig:
+    return TrainConfig(
+        algorithm="sac",
+        total_steps=200_000_000,
+        env=EnvSettings(num_envs=64, weak_wind_fraction=0.0, psi_t_edge_fraction=0.0),
+        curriculum=CurriculumConfig(window=300),
+        network=NetworkConfig(actor_hidden=(512, 512, 512), critic_hidden=(512, 512, 512),
+                              activation="leaky_relu"),
+        sac=SACConfig(batch_size=4096, learning_rate=3e-5, weight_decay=1e-5, max_grad_norm=0.5,
+                      updates_per_env_step=1.0),
+    )
+
+
+PROFILES: dict[str, TrainConfig] = {
+    # The CPU-fast default: PPO over 1024 batched envs with weak-wind and edge oversampling.
+    "ppo": TrainConfig(),
+    # Fine-tuning stage: full psi_t range, bigger batches, lower annealed learning rate.
+    "ppo_finetune": TrainConfig(
+        total_steps=50_000_000,
+        curriculum=CurriculumConfig(start_deg=(-20.0, 200.0)),
+        ppo=PPOConfig(rollout_steps=128, minibatch_size=8192, learning_rate=1e-4, final_learning_rate=1e-5),
+    ),
+    # SAC sized for 2 CPU cores: 64 envs, 2x256 Leaky ReLU, batch 256.
+    "sac": TrainConfig(
+        algorithm="sac",
+        total_steps=10_000_000,
+        env=EnvSettings(num_envs=64),
+        curriculum=CurriculumConfig(window=300),
+        network=NetworkConfig(actor_hidden=(256, 256), critic_hidden=(256, 256), activation="leaky_relu"),
+        eval_every_steps=250_000,
+        checkpoint_every_steps=500_000,
+    ),
+    # The paper's SAC recipe (Methods, "Algorithm"): meant for a GPU cluster.
+    "paper": _sac_paper(),
+    # A few seconds of training, for tests and smoke runs.
+    "tiny": TrainConfig(
+        total_steps=40_000,
+        env=EnvSettings(num_envs=64),
+        ppo=PPOConfig(rollout_steps=32, minibatch_size=512, epochs=2),
+        sac=SACConfig(batch_size=64, warmup_steps=500, buffer_size=20_000),
+        network=NetworkConfig(actor_hidden=(32, 32), critic_hidden=(32, 32)),
+        eval_every_steps=20_000,
+        eval_episodes=32,
+        checkpoint_every_steps=20_000,
+    ),
+}
+
+
+def _coerce(template: Any, text: str) -> Any:
+    if isinstance(template, bool):
+        if text.lower() not in ("true", "false", "1", "0"):
+            raise ValueError(f"expected true/false, got {text!r}")
+        return text.lower() in ("true", "1")
+    if isinstance(template, int):
+        return int(float(text))
+    if isinstance(template, float):
+        return float(text)
+    if isinstance(template, tuple):
+        parts = [p for p in text.strip("()[] ").split(",") if p.strip()]
+        kind = type(template[0]) if template else float
+        return tuple(kind(float(p)) if kind is int else kind(p) for p in parts)
+    return text
+
+
+def apply_overrides(config: TrainConfig, overrides: list[str]) -> TrainConfig:
+    """Apply ``section.field=value`` (or ``field=value``) strings; unknown names raise ValueError."""
+    for item in overrides:
+        if "=" not in item:
+            raise ValueError(f"override {item!r} must look like name=value (e.g. ppo.learning_rate=1e-4)")
+        name, text = item.split("=", 1)
+        path = name.strip().split(".")
+        if len(path) == 1:
+            if path[0] not in {f.name for f in fields(TrainConfig)}:
+                raise ValueError(f"unknown setting {name!r}; top-level: {[f.name for f in fields(TrainConfig)]}")
+            config = replace(config, **{path[0]: _coerce(getattr(config, path[0]), text)})
+        elif len(path) == 2:
+            section = getattr(config, path[0], None)
+            if section is None or not hasattr(section, "__dataclass_fields__"):
+                raise ValueError(f"unknown section {path[0]!r} in override {item!r}")
+            if path[1] not in section.__dataclass_fields__:
+                raise ValueError(f"unknown setting {name!r}; {path[0]} has {list(section.__dataclass_fields__)}")
+            value = _coerce(getattr(section, path[1]), text)
+            config = replace(config, **{path[0]: replace(section, **{path[1]: value})})
+        else:
+            raise ValueError(f"override {item!r}: at most one dot")
+    return config
+
+
+def config_from_dict(data: dict[str, Any]) -> TrainConfig:
+    """Inverse of :meth:`TrainConfig.to_dict` (for checkpoints)."""
+    sections = {"env": EnvSettings, "curriculum": CurriculumConfig, "network": NetworkConfig,
+                "ppo": PPOConfig, "sac": SACConfig}
+    kwargs = {}
+    for key, value in data.items():
+        if key in sections:
+            kwargs[key] = sections[key](**{k: tuple(v) if isinstance(v, list) else v for k, v in value.items()})
+        else:
+            kwargs[key] = value
+    return TrainConfig(**kwargs)

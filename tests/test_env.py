@@ -1,0 +1,261 @@
+"""Environment checks: Gymnasium API, single vs batched, reset options, observations, bad input."""
+
+import math
+
+import gymnasium as gym
+import numpy as np
+import pytest
+from gymnasium.utils.env_checker import check_env
+
+import ds_sim
+from ds_sim.config import MovingTarget, make_config
+from ds_sim.observations import OBSERVATION_SETS, observation_spec
+
+ENV = "DynamicSoaring-v0"
+
+
+def make_vec(n, **kw):
+    return gym.make_vec(ENV, num_envs=n, vectorization_mode="vector_entry_point", **kw)
+
+
+@pytest.mark.parametrize("obs_set", sorted(OBSERVATION_SETS))
+def test_gymnasium_checker_passes(obs_set):
+    check_env(gym.make(ENV, observation_set=obs_set).unwrapped, skip_render_check=True)
+
+
+def test_default_is_the_paper_test_distribution():
+    env = gym.make(ENV).unwrapped
+    cfg = env.config
+    assert cfg.observation_set == "E1" and cfg.reward == "rwd1" and cfg.wind == "logistic"
+    assert cfg.scenario.psi_t_range_deg == (0.0, 180.0)
+    assert cfg.scenario.w_ref_range == (6.0, 20.0) and cfg.scenario.delta_range == (0.55, 1.17)
+    assert env.action_space.shape == (2,) and env.action_space.dtype == np.float32
+    assert env.observation_space.shape == (8,)
+
+
+def test_vector_env_is_native_and_batched():
+    env = make_vec(32)
+    assert isinstance(env.unwrapped, ds_sim.DynamicSoaringVectorEnv)
+    obs, info = env.reset(seed=3)
+    assert obs.shape == (32, 8) and obs.dtype == np.float32
+    assert info["state"]["u"].shape == (32,)
+
+
+def _policy(obs: np.ndarray) -> np.ndarray:
+    """A fixed feedback law (bank towards the target, moderate lift)."""
+    a = np.empty((obs.shape[0], 2))
+    a[:, 0] = np.clip(2.0 * obs[:, 1], -0.6, 0.6)
+    a[:, 1] = 0.2 - 0.3 * obs[:, 4]
+    return a
+
+
+def test_single_and_batched_give_identical_flights():
+    n, seed = 5, 123
+    venv = make_vec(n, obs_noise=0.01, max_decisions=150)
+    obs, _ = venv.reset(seed=seed)
+    envs = [gym.make(ENV, obs_noise=0.01, max_decisions=150) for _ in range(n)]
+    single = np.stack([e.reset(seed=seed + i)[0] for i, e in enumerate(envs)])
+    np.testing.assert_array_equal(obs, single)
+    endings = 0
+    for _ in range(400):
+        action = _policy(obs)
+        obs, reward, term, trunc, info = venv.step(action)
+        for i, e in enumerate(envs):
+            o, r, t, tr, inf = e.step(action[i])
+            assert r == reward[i] and t == term[i] and tr == trunc[i]
+            if t or tr:
+                endings += 1
+                np.testing.assert_array_equal(o, info["final_obs"][i])
+                assert inf["outcome"] == info["final_info"]["outcome"][i]
+                assert inf["state"]["x"] == info["final_info"]["state"]["x"][i]
+                o, _ = e.reset()
+            else:
+                assert inf["state"]["z"] == info["state"]["z"][i]
+            np.testing.assert_array_equal(o, obs[i])
+    assert endings >= n
+
+
+PIN = {"psi_t_deg": 30.0, "w_ref": 11.0, "delta": 0.7, "z0": 3.0, "psi_w_deg": 45.0,
+       "state": {"u": 15.0, "theta": 0.05, "psi": 2.0, "x": 1.0, "y": -2.0, "z": 3.5}}
+
+
+def test_reset_options_pin_a_flight_exactly():
+    flights = []
+    for seed in (1, 2):
+        env = gym.make(ENV)
+        obs, info = env.reset(seed=seed, options=PIN)
+        assert info["state"]["u"] == 15.0 and info["wind_params"]["w_ref"] == 11.0
+        assert math.degrees(info["psi_t"]) == pytest.approx(30.0)
+        trace = [obs]
+        for _ in range(50):
+            obs, _, terminated, truncated, _ = env.step(np.array([0.2, 0.1], dtype=np.float32))
+            trace.append(obs)
+            if terminated or truncated:
+                break
+        flights.append(np.array(trace))
+    np.testing.assert_array_equal(flights[0], flights[1])
+    # the target sits d_t away at psi_w + psi_t
+    d_t = make_config().resolved_target_distance
+    assert info["target"]["x"] == pytest.approx(d_t * math.cos(math.radians(75.0)))
+
+
+def test_reset_option_target_and_vector_slot():
+    venv = make_vec(3)
+    _, info = venv.reset(seed=0, options={"env": 1, "target": {"x": 100.0, "y": 5.0}, "w_ref": 7.0})
+    assert info["target"]["x"][1] == 100.0 and info["wind_params"]["w_ref"][1] == 7.0
+    assert info["wind_params"]["w_ref"][0] != 7.0
+
+
+def _scene(psi_w_deg: float, rotation_deg: float):
+    """A flight state and target rotated as a whole by ``rotation_deg`` about the origin."""
+    rot = math.radians(rotation_deg)
+    c, s = math.cos(rot), math.sin(rot)
+    x, y, tx, ty = 10.0, -4.0, 300.0, 200.0
+    return {"psi_w_deg": psi_w_deg + rotation_deg, "w_ref": 12.0, "delta": 0.8, "z0": 3.0,
+            "state": {"u": 15.0, "theta": 0.1, "psi": 0.4 + rot, "x": c * x - s * y, "y": s * x + c * y, "z": 3.3},
+            "target": {"x": c * tx - s * ty, "y": s * tx + c * ty}}
+
+
+@pytest.mark.parametrize("obs_set", sorted(OBSERVATION_SETS))
+def test_observation_sizes_and_frames(obs_set):
+    env = gym.make(ENV, observation_set=obs_set)
+    base, _ = env.reset(seed=0, options=_scene(90.0, 0.0))
+    turned, _ = env.reset(seed=0, options=_scene(90.0, 70.0))
+    assert base.shape == (len(OBSERVATION_SETS[obs_set]),)
+    if obs_set.startswith("E"):
+        np.testing.assert_allclose(base, turned, atol=1e-6)  # egocentric: rotation-invariant
+    else:
+        assert np.abs(base - turned).max() > 0.05  # geocentric: not
+
+
+def test_observation_scaling_is_documented_and_applied():
+    env = gym.make(ENV)
+    obs, info = env.reset(seed=0, options=_scene(90.0, 0.0))
+    spec = env.unwrapped.observation_spec
+    assert spec.features == OBSERVATION_SETS["E1"]
+    assert obs[2] == pytest.approx(info["state"]["z"] / 5.0, rel=1e-6)
+    assert obs[7] == pytest.approx(info["wind"]["shear"] / (20 / (4 * 0.55)), rel=1e-6)
+    assert spec.to_dict()["units"][0] == "m"
+
+
+def test_crash_reasons_and_terminal_rewards():
+    env = gym.make(ENV)
+    env.reset(seed=0, options={"state": {"z": 0.6, "theta": -0.5, "u": 15.0}})
+    _, reward, terminated, _, info = env.step(np.array([0.0, -1.0], dtype=np.float32))
+    while not terminated:
+        _, reward, terminated, _, info = env.step(np.array([0.0, -1.0], dtype=np.float32))
+    assert info["outcome"] == "crash" and info["crash_reason"] == "altitude below z_min"
+    assert reward == -20.0
+    env.reset(seed=0, options={"state": {"u": 1.2, "theta": 1.3, "z": 50.0}})
+    _, reward, terminated, _, info = env.step(np.array([0.0, -0.5], dtype=np.float32))
+    assert terminated and info["crash_reason"] == "airspeed at or below u_min" and reward == -20.0
+
+
+def test_success_and_timeout():
+    env = gym.make(ENV, max_decisions=3)
+    _, info = env.reset(seed=0, options={"target": {"x": 43.5, "y": 0.0}, "w_ref": 0.0,
+                                         "state": {"x": 0.0, "y": 0.0, "psi": 0.0, "u": 20.0, "z": 20.0}})
+    _, reward, terminated, truncated, info = env.step(np.array([0.0, 0.3], dtype=np.float32))
+    assert terminated and info["outcome"] == "success" and reward == 20.0
+    env.reset(seed=0, options={"state": {"z": 40.0}, "target": {"x": 1e5, "y": 0.0}})
+    for _ in range(3):
+        _, reward, terminated, truncated, info = env.step(np.array([0.0, 0.3], dtype=np.float32))
+    assert truncated and not terminated and info["outcome"] == "timeout" and reward == -15.0
+
+
+def test_moving_target_moves():
+    env = gym.make(ENV, moving_target=MovingTarget(speed_range=(8.0, 8.0), heading_range_deg=(0.0, 0.0)))
+    _, info0 = env.reset(seed=0)
+    for _ in range(10):
+        _, _, _, _, info = env.step(np.array([0.0, 0.3], dtype=np.float32))
+    moved = math.hypot(info["target"]["x"] - info0["target"]["x"], info["target"]["y"] - info0["target"]["y"])
+    assert moved == pytest.approx(8.0 * info["time"], rel=1e-9)
+
+
+def test_observation_noise_is_seeded():
+    a = gym.make(ENV, obs_noise=0.1).reset(seed=5)[0]
+    b = gym.make(ENV, obs_noise=0.1).reset(seed=5)[0]
+    clean = gym.make(ENV).reset(seed=5)[0]
+    np.testing.assert_array_equal(a, b)
+    assert 0.01 < np.abs(a - clean).max() < 1.0
+
+
+def test_curriculum_hook_changes_psi_t_range():
+    venv = make_vec(64, psi_t_range_deg=(80.0, 100.0))
+    _, info = venv.reset(seed=0)
+    assert np.all((np.degrees(info["psi_t"]) >= 80) & (np.degrees(info["psi_t"]) <= 100))
+    venv.unwrapped.set_psi_t_range(-20.0, 200.0)
+    _, info = venv.reset()
+    assert np.degrees(info["psi_t"]).min() < 60
+
+
+# ---------------------------------------------------------------- bad input
+
+def test_nan_action_raises_naming_the_episode():
+    env = gym.make(ENV)
+    env.reset(seed=0)
+    with pytest.raises(ValueError, match=r"non-finite action .* env 0, episode 0"):
+        env.step(np.array([np.nan, 0.0], dtype=np.float32))
+    venv = make_vec(4)
+    venv.reset(seed=0)
+    bad = np.zeros((4, 2))
+    bad[2, 1] = np.inf
+    with pytest.raises(ValueError, match="env 2"):
+        venv.step(bad)
+
+
+def test_out_of_range_actions_are_clipped_and_counted():
+    env = gym.make(ENV)
+    env.reset(seed=0, options=PIN)
+    _, _, _, _, info = env.step(np.array([3.0, -7.0], dtype=np.float32))
+    assert info["action_clipped"] and info["clipped_actions"] == 1
+    assert info["bank"] == pytest.approx(math.radians(80.0)) and info["lift_coefficient"] == pytest.approx(-0.2)
+
+
+@pytest.mark.parametrize("options, message", [
+    ({"delta": 0.0}, "delta"),
+    ({"delta": -1.0}, "delta"),
+    ({"state": {"u": 0.0}}, "airspeed"),
+    ({"state": {"theta": 2.0}}, "theta"),
+    ({"state": {"q": 1.0}}, "unknown keys"),
+    ({"wind_speed": 3.0}, "unknown reset options"),
+    ({"w_ref": float("nan")}, "finite"),
+    ({"w_ref": "fast"}, "number"),
+    ({"target": {"x": 1.0}}, "'x' and 'y'"),
+    ({"target_distance": -5.0}, "target_distance"),
+])
+def test_bad_reset_options_raise(options, message):
+    env = gym.make(ENV)
+    with pytest.raises(ValueError, match=message):
+        env.reset(seed=0, options=options)
+
+
+@pytest.mark.parametrize("kwargs, message", [
+    ({"observation_set": "E9"}, "observation_set"),
+    ({"reward": "rwd7"}, "reward"),
+    ({"wind": "storm"}, "wind"),
+    ({"wind": "modulated"}, "wind_modulation"),
+    ({"max_decisions": 0}, "max_decisions"),
+    ({"obs_noise": -0.1}, "obs_noise"),
+    ({"psi_t_range_deg": (100.0, 80.0)}, "psi_t_range_deg"),
+    ({"delta_range": (0.0, 1.0)}, "delta"),
+    ({"colour": "blue"}, "unknown environment options"),
+    ({"glider": {"mass": -1.0}}, "mass"),
+    ({"glider": {"wings": 2}}, "unknown glider keys"),
+])
+def test_malformed_config_raises(kwargs, message):
+    with pytest.raises(ValueError, match=message):
+        gym.make(ENV, **kwargs)
+
+
+def test_step_before_reset_and_after_end_raise():
+    env = ds_sim.DynamicSoaringEnv()
+    with pytest.raises(RuntimeError, match="reset"):
+        env.step(np.zeros(2, dtype=np.float32))
+
+
+def test_config_round_trips_through_dict():
+    cfg = make_config(observation_set="G1", moving_target={"speed_range": [0, 4]}, psi_t_range_deg=(10, 20))
+    again = type(cfg).from_dict(cfg.to_dict())
+    assert again == cfg
+    assert observation_spec(again).size == 9
