@@ -22,9 +22,9 @@ from ds_sim.config import EnvConfig, ScenarioRanges
 from ds_sim.dynamics import (
     STATE_NAMES,
     AeroControls,
+    Kinematics,
     energy,
     euler_step,
-    ground_velocity,
     harvest_rate,
     load_factor,
 )
@@ -57,6 +57,9 @@ class SoaringBatch:
         self.ranges: ScenarioRanges = config.scenario
         self.bank_limit = math.radians(self.glider.bank_limit_deg)
         self.cl_half_span = 0.5 * (self.glider.cl_max - self.glider.cl_min)
+        self._radius2 = config.target_radius**2
+        self._moving = config.moving_target is not None  # also set by a target_velocity reset option
+        self._theta_limit = math.radians(config.theta_limit_deg)
         self.rngs = [np.random.default_rng() for _ in range(n)]
         self.state = np.zeros((6, n))
         self.wind_params = WindParams(np.zeros(n), np.ones(n), np.zeros(n), np.zeros(n))
@@ -71,6 +74,7 @@ class SoaringBatch:
         self.clipped_actions = np.zeros(n, dtype=np.int64)
         self.oversampled = np.zeros(n, dtype=bool)
         self.wind = self.wind_field.sample(self.wind_params, *self.state[3:])
+        self.kin = Kinematics.of(self.state, self.wind)
 
     # ------------------------------------------------------------------ set-up
     def seed(self, seeds: list[int | None]) -> None:
@@ -105,6 +109,7 @@ class SoaringBatch:
         self.psi_t[index] = sc.psi_t
         self.target0[0, index], self.target0[1, index] = sc.target_x, sc.target_y
         self.target_velocity[0, index], self.target_velocity[1, index] = sc.target_vx, sc.target_vy
+        self._moving = self._moving or bool(np.any(sc.target_vx) or np.any(sc.target_vy))
         self.time[index] = 0.0
         self.decisions[index] = 0
         self.bank[index] = sc.bank
@@ -117,28 +122,33 @@ class SoaringBatch:
             column = getattr(self.wind, name)
             if column is not None:
                 column[index] = getattr(fresh, name)
+        self.kin.assign(index, Kinematics.of(sc.state, fresh))
 
     # ------------------------------------------------------------------ queries
     def target(self, time: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
         """Target position (m, Earth frame) at each episode's time (moving targets move)."""
+        if not self._moving:
+            return self.target0[0], self.target0[1]
         t = self.time if time is None else time
         return self.target0[0] + self.target_velocity[0] * t, self.target0[1] + self.target_velocity[1] * t
 
     def distance_to_target(self, state: np.ndarray, time: np.ndarray) -> np.ndarray:
         tx, ty = self.target(time)
-        return np.hypot(tx - state[3], ty - state[4])
+        dx, dy = tx - state[3], ty - state[4]
+        return np.sqrt(dx * dx + dy * dy)
 
     def observe(self, index: np.ndarray | None = None) -> np.ndarray:
         """Observations (B, size) float32 of the current state; with ``index``, of those slots."""
         sel = slice(None) if index is None else index
         state = self.state[:, sel]
         wind = self.wind if index is None else _take(self.wind, index)
+        kin = self.kin if index is None else self.kin.take(index)
         tx, ty = self.target()
         noise = None
         if self.config.obs_noise > 0:
             slots = range(self.num_envs) if index is None else index
             noise = self.config.obs_noise * np.stack([self.rngs[i].standard_normal(self.spec.size) for i in slots])
-        obs = build_observation(self.spec, state, wind, tx[sel], ty[sel], noise)
+        obs = build_observation(self.spec, state, wind, tx[sel], ty[sel], noise, kin)
         return np.nan_to_num(obs, nan=0.0, posinf=self.spec.clip, neginf=-self.spec.clip)
 
     def describe(self, index: np.ndarray | None = None) -> dict[str, Any]:
@@ -146,10 +156,10 @@ class SoaringBatch:
         sel = slice(None) if index is None else index
         state = self.state[:, sel]
         wind = self.wind if index is None else _take(self.wind, index)
-        vx, vy, _ = ground_velocity(state, wind)
+        kin = self.kin if index is None else self.kin.take(index)
         tx, ty = self.target()
         dx, dy = tx[sel] - state[3], ty[sel] - state[4]
-        distance = np.hypot(dx, dy)
+        distance = np.sqrt(dx * dx + dy * dy)
         cl = self.lift_coefficient[sel]
         return {
             "state": {name: state[i].copy() for i, name in enumerate(STATE_NAMES)},
@@ -158,8 +168,8 @@ class SoaringBatch:
             "lift_coefficient": cl.copy(),
             "load_factor": load_factor(state, cl, self.glider),
             "energy": energy(state, self.glider),
-            "harvest_rate": harvest_rate(state, wind, self.glider),
-            "v_net": (vx * dx + vy * dy) / np.maximum(distance, 1e-9),
+            "harvest_rate": harvest_rate(kin, self.glider),
+            "v_net": (kin.vx * dx + kin.vy * dy) / np.maximum(distance, 1e-9),
             "distance": distance,
             "target": {"x": tx[sel].copy(), "y": ty[sel].copy()},
             "time": self.time[sel].copy(),
@@ -220,7 +230,7 @@ class SoaringBatch:
         ended = self._ended
         with np.errstate(all="ignore"):
             new_state, _ = euler_step(self.state, self._controls, self.wind_field, self.wind_params,
-                                      g.gravity, g.t_sim, self.wind)
+                                      g.gravity, g.t_sim, self.wind, self.kin)
             if ended is None:
                 self.time = self.time + g.t_sim
             else:
@@ -228,6 +238,7 @@ class SoaringBatch:
                 self.time = self.time + np.where(ended, 0.0, g.t_sim)
             self.state = new_state
             self.wind = self.wind_field.sample(self.wind_params, new_state[3], new_state[4], new_state[5])
+            self.kin = Kinematics.of(new_state, self.wind)
             success, low, slow, steep = self.end_conditions()
         hit = success | low | slow | steep
         if ended is not None:
@@ -247,10 +258,11 @@ class SoaringBatch:
         NaN counts as a crash."""
         state = self.state
         tx, ty = self.target()
-        success = (tx - state[3]) ** 2 + (ty - state[4]) ** 2 <= self.config.target_radius**2
+        dx, dy = tx - state[3], ty - state[4]
+        success = dx * dx + dy * dy <= self._radius2
         low = ~(state[5] >= self.config.z_min)
         slow = ~(state[0] > self.config.u_min)
-        steep = ~(np.abs(state[1]) < math.radians(self.config.theta_limit_deg))
+        steep = ~(np.abs(state[1]) < self._theta_limit)
         return success, low, slow, steep
 
     def finish_decision(self) -> dict[str, Any]:

@@ -47,28 +47,59 @@ class AeroControls:
         return cls(kl * np.cos(bank), kl * np.sin(bank), drag)
 
 
+@dataclass
+class Kinematics:
+    """Trigonometry, ground velocity (m/s, Earth frame) and felt wind rate (m/s^2) of a state in
+    a sampled wind, shared by the equations of motion, the reward and the observations."""
+
+    cos_theta: np.ndarray
+    sin_theta: np.ndarray
+    cos_psi: np.ndarray
+    sin_psi: np.ndarray
+    u_horizontal: np.ndarray  # u cos(theta)
+    vx: np.ndarray
+    vy: np.ndarray
+    vz: np.ndarray
+    along: np.ndarray  # Wdot_x cos(psi) + Wdot_y sin(psi)
+    across: np.ndarray  # Wdot_x sin(psi) - Wdot_y cos(psi)
+
+    def assign(self, index: np.ndarray, other: "Kinematics") -> None:
+        """Overwrite the episodes at ``index`` with those of ``other``."""
+        for name in self.__dataclass_fields__:
+            getattr(self, name)[index] = getattr(other, name)
+
+    def take(self, index: np.ndarray) -> "Kinematics":
+        return Kinematics(*(getattr(self, name)[index] for name in self.__dataclass_fields__))
+
+    @classmethod
+    def of(cls, state: np.ndarray, wind: WindSample) -> "Kinematics":
+        u, theta, psi = state[0], state[1], state[2]
+        cos_theta, sin_theta = np.cos(theta), np.sin(theta)
+        cos_psi, sin_psi = np.cos(psi), np.sin(psi)
+        u_horizontal = u * cos_theta
+        vx = u_horizontal * cos_psi + wind.wx
+        vy = u_horizontal * sin_psi + wind.wy
+        vz = u * sin_theta
+        rate_x, rate_y = wind.felt_rate(vx, vy, vz)
+        return cls(cos_theta, sin_theta, cos_psi, sin_psi, u_horizontal, vx, vy, vz,
+                   rate_x * cos_psi + rate_y * sin_psi, rate_x * sin_psi - rate_y * cos_psi)
+
+
 def state_derivative(
-    state: np.ndarray, controls: AeroControls, wind: WindSample, gravity: float
+    state: np.ndarray, controls: AeroControls, wind: WindSample, gravity: float, kin: Kinematics | None = None
 ) -> np.ndarray:
-    """ds/dt of shape (6, B) for the state, held controls and the wind sampled at the state."""
-    u, theta, psi = state[0], state[1], state[2]
-    cos_theta, sin_theta = np.cos(theta), np.sin(theta)
-    cos_psi, sin_psi = np.cos(psi), np.sin(psi)
-    u_horizontal = u * cos_theta
-    vx = u_horizontal * cos_psi + wind.wx
-    vy = u_horizontal * sin_psi + wind.wy
-    vz = u * sin_theta
-    rate_x, rate_y = wind.felt_rate(vx, vy, vz)
-    along = rate_x * cos_psi + rate_y * sin_psi  # felt wind rate along the heading
-    across = rate_x * sin_psi - rate_y * cos_psi
+    """ds/dt of shape (6, B) for the state, held controls and the wind sampled at the state
+    (``kin`` may pass :class:`Kinematics` already computed for this state and wind)."""
+    k = Kinematics.of(state, wind) if kin is None else kin
+    u = state[0]
     u2 = u * u
     derivative = np.empty_like(state)
-    derivative[0] = -controls.drag * u2 - gravity * sin_theta - cos_theta * along
-    derivative[1] = (controls.lift_vertical * u2 - gravity * cos_theta + sin_theta * along) / u
-    derivative[2] = (controls.lift_side * u2 + across) / u_horizontal
-    derivative[3] = vx
-    derivative[4] = vy
-    derivative[5] = vz
+    derivative[0] = -controls.drag * u2 - gravity * k.sin_theta - k.cos_theta * k.along
+    derivative[1] = (controls.lift_vertical * u2 - gravity * k.cos_theta + k.sin_theta * k.along) / u
+    derivative[2] = (controls.lift_side * u2 + k.across) / k.u_horizontal
+    derivative[3] = k.vx
+    derivative[4] = k.vy
+    derivative[5] = k.vz
     return derivative
 
 
@@ -80,12 +111,13 @@ def euler_step(
     gravity: float,
     dt: float,
     wind: WindSample | None = None,
+    kin: Kinematics | None = None,
 ) -> tuple[np.ndarray, WindSample]:
-    """One explicit Euler step of length ``dt`` (s). ``wind`` may pass the wind already sampled at
-    ``state``. Returns the new state and the wind sampled at the *old* state."""
+    """One explicit Euler step of length ``dt`` (s). ``wind`` (and ``kin``) may pass what is
+    already known at ``state``. Returns the new state and the wind sampled at the *old* state."""
     if wind is None:
         wind = wind_field.sample(wind_params, state[3], state[4], state[5])
-    return state + dt * state_derivative(state, controls, wind, gravity), wind
+    return state + dt * state_derivative(state, controls, wind, gravity, kin), wind
 
 
 def energy(state: np.ndarray, glider: GliderParams) -> np.ndarray:
@@ -93,27 +125,15 @@ def energy(state: np.ndarray, glider: GliderParams) -> np.ndarray:
     return glider.mass * (0.5 * state[0] ** 2 + glider.gravity * state[5])
 
 
-def harvest_rate(state: np.ndarray, wind: WindSample, glider: GliderParams) -> np.ndarray:
+def harvest_rate(kin: Kinematics, glider: GliderParams) -> np.ndarray:
     """Energy harvest from the wind, -m u cos(theta) (Wdot_x cos psi + Wdot_y sin psi), in W.
 
     In the uniform logistic layer this is -(1/2) m u^2 sigma sin(2 theta) cos(psi - psi_w):
     positive climbing into the wind or descending with it.
     """
-    u, theta, psi = state[0], state[1], state[2]
-    cos_theta = np.cos(theta)
-    cos_psi, sin_psi = np.cos(psi), np.sin(psi)
-    u_h = u * cos_theta
-    rate_x, rate_y = wind.felt_rate(u_h * cos_psi + wind.wx, u_h * sin_psi + wind.wy, u * np.sin(theta))
-    return -glider.mass * u_h * (rate_x * cos_psi + rate_y * sin_psi)
+    return -glider.mass * kin.u_horizontal * kin.along
 
 
 def load_factor(state: np.ndarray, lift_coefficient: np.ndarray, glider: GliderParams) -> np.ndarray:
     """n = L / (m g) = (u / v_c)^2 C_L (dimensionless)."""
     return (state[0] / glider.v_c) ** 2 * lift_coefficient
-
-
-def ground_velocity(state: np.ndarray, wind: WindSample) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Ground velocity (v_x, v_y, v_z) in m/s, Earth frame."""
-    u, theta, psi = state[0], state[1], state[2]
-    u_h = u * np.cos(theta)
-    return u_h * np.cos(psi) + wind.wx, u_h * np.sin(psi) + wind.wy, u * np.sin(theta)

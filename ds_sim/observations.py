@@ -19,6 +19,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ds_sim.config import EnvConfig
+from ds_sim.dynamics import Kinematics
 from ds_sim.wind import WindSample
 
 OBSERVATION_SETS: dict[str, tuple[str, ...]] = {
@@ -76,13 +77,14 @@ def observation_spec(config: EnvConfig) -> ObservationSpec:
 
 
 def raw_features(
-    state: np.ndarray, wind: WindSample, target_x: np.ndarray, target_y: np.ndarray, names: tuple[str, ...]
+    state: np.ndarray, kin: Kinematics, wind: WindSample, target_x: np.ndarray, target_y: np.ndarray,
+    names: tuple[str, ...],
 ) -> dict[str, np.ndarray]:
     """Raw (SI) values of the named features for a batch; ``state`` has shape (6, B)."""
-    u, theta, psi, x, y, z = state
-    c, s = np.cos(psi), np.sin(psi)
+    x, y, z = state[3], state[4], state[5]
+    c, s = kin.cos_psi, kin.sin_psi
     dx_g, dy_g = target_x - x, target_y - y
-    u_h = u * np.cos(theta)
+    u_h = kin.u_horizontal
     out: dict[str, np.ndarray] = {}
     for name in names:
         if name == "dx_e":
@@ -98,7 +100,7 @@ def raw_features(
         elif name == "u_x_e":
             out[name] = u_h
         elif name == "u_z":
-            out[name] = u * np.sin(theta)
+            out[name] = kin.vz
         elif name == "u_x_g":
             out[name] = u_h * c
         elif name == "u_y_g":
@@ -116,9 +118,9 @@ def raw_features(
         elif name == "w_y_g":
             out[name] = wind.wy
         elif name == "w":
-            out[name] = np.hypot(wind.wx, wind.wy)
+            out[name] = np.sqrt(wind.wx * wind.wx + wind.wy * wind.wy)
         elif name in ("sin_psi_w_e", "cos_psi_w_e"):
-            angle = np.arctan2(wind.wy, wind.wx) - psi
+            angle = np.arctan2(wind.wy, wind.wx) - state[2]
             out[name] = np.sin(angle) if name.startswith("sin") else np.cos(angle)
         elif name == "sigma":
             out[name] = wind.shear
@@ -134,13 +136,15 @@ def build_observation(
     target_x: np.ndarray,
     target_y: np.ndarray,
     noise: np.ndarray | None = None,
+    kin: Kinematics | None = None,
 ) -> np.ndarray:
     """Scaled, clipped float32 observations of shape (B, spec.size).
 
     ``noise`` (B, size), if given, is added to the scaled observation before clipping (the paper's
-    o~ = o + xi with o normalised).
+    o~ = o + xi with o normalised). ``kin`` may pass the state's :class:`Kinematics`.
     """
-    values = raw_features(state, wind, target_x, target_y, spec.features)
+    kin = Kinematics.of(state, wind) if kin is None else kin
+    values = raw_features(state, kin, wind, target_x, target_y, spec.features)
     obs = np.stack([values[f] / scale for f, scale in zip(spec.features, spec.scales)], axis=1)
     if noise is not None:
         obs = obs + noise

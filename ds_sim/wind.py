@@ -66,7 +66,7 @@ class WindSample:
     @property
     def shear(self) -> np.ndarray:
         """Vertical shear sigma = |dW/dz| in 1/s."""
-        return np.hypot(self.dz_x, self.dz_y)
+        return np.sqrt(self.dz_x * self.dz_x + self.dz_y * self.dz_y)
 
     def felt_rate(self, vx: np.ndarray, vy: np.ndarray, vz: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Wdot (m/s^2) for a bird moving at ground velocity (vx, vy, vz)."""

@@ -10,7 +10,7 @@ import pytest
 
 import ds_sim
 from ds_sim.config import GliderParams, make_config
-from ds_sim.dynamics import AeroControls, energy, euler_step, harvest_rate, state_derivative
+from ds_sim.dynamics import AeroControls, Kinematics, energy, euler_step, harvest_rate, state_derivative
 from ds_sim.wind import LinearProfile, LogisticShear, LogProfile, ModulatedLogisticShear, WindParams
 from ds_sim.config import WindModulation
 
@@ -121,7 +121,7 @@ def test_shear_harvest_sign():
     psi = np.array([psi_w + math.pi, psi_w, psi_w, psi_w + math.pi])  # up-upwind, down-downwind, ...
     s = np.array([np.full(4, 15.0), theta, psi, np.zeros(4), np.zeros(4), np.full(4, 3.0)])
     wind = LogisticShear().sample(params, s[3], s[4], s[5])
-    rate = harvest_rate(s, wind, G)
+    rate = harvest_rate(Kinematics.of(s, wind), G)
     assert rate[0] > 0 and rate[1] > 0  # climbing into the wind, descending with it: gain
     assert rate[2] < 0 and rate[3] < 0  # the opposite: loss
     sigma = wind.shear
