@@ -97,8 +97,7 @@ class SquashedGaussianActor(nn.Module):
         return torch.tanh(pre), squashed_log_prob(pre, mean, log_std)
 
     def forward(self, obs: torch.Tensor) -> torch.Tensor:
-        mean, _ = self._head(obs)
-        return torch.tanh(mean)
+        return torch.tanh(self.body(obs)[:, :2])
 
 
 def squashed_log_prob(pre: torch.Tensor, mean: torch.Tensor, log_std: torch.Tensor) -> torch.Tensor:

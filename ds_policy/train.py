@@ -25,7 +25,9 @@ import torch
 from ds_policy.config import PROFILES, EnvSettings, TrainConfig, apply_overrides, config_from_dict
 from ds_policy.curriculum import PsiTCurriculum
 from ds_policy.policy_file import export_policy
+from ds_policy.ppo import PPOAgent, gae
 from ds_policy.quick_eval import fly_once, success_rate
+from ds_policy.sac import train_sac
 from ds_sim.config import EnvConfig, make_config
 from ds_sim.observations import observation_spec
 from ds_sim.vector_env import DynamicSoaringVectorEnv
@@ -52,8 +54,8 @@ def test_env_config(settings: EnvSettings) -> EnvConfig:
                        z_min=settings.z_min, max_decisions=settings.max_decisions)
 
 
-class Stop(Exception):
-    """Raised by the signal handler to stop training cleanly."""
+class Stop(KeyboardInterrupt):
+    """Raised by the SIGTERM handler to stop training cleanly (handled like Ctrl-C)."""
 
 
 class TrainingRun:
@@ -171,8 +173,6 @@ def record_endings(info: dict[str, Any], run: TrainingRun, curriculum: PsiTCurri
 
 
 def train_ppo(cfg: TrainConfig, run: TrainingRun, resume: dict[str, Any] | None) -> Path:
-    from ds_policy.ppo import PPOAgent, gae
-
     p = cfg.ppo
     curriculum = PsiTCurriculum(cfg.curriculum)
     env = DynamicSoaringVectorEnv(cfg.env.num_envs, training_env_config(cfg.env, curriculum.range_deg))
@@ -242,7 +242,7 @@ def train_ppo(cfg: TrainConfig, run: TrainingRun, resume: dict[str, Any] | None)
             if step >= next_ckpt:
                 checkpoint()
                 next_ckpt += cfg.checkpoint_every_steps
-    except (KeyboardInterrupt, Stop):
+    except KeyboardInterrupt:
         checkpoint()
         print(f"stopped at step {step}: checkpoint written to {run.dir / 'last.ckpt'}", flush=True)
         raise SystemExit(130) from None
@@ -252,15 +252,8 @@ def train_ppo(cfg: TrainConfig, run: TrainingRun, resume: dict[str, Any] | None)
     return run.dir / "best.pt"
 
 
-TRAINERS: dict[str, Callable[[TrainConfig, TrainingRun, dict[str, Any] | None], Path]] = {"ppo": train_ppo}
-
-
-def _register_sac() -> None:
-    try:
-        from ds_policy.sac import train_sac
-    except ImportError:  # pragma: no cover - sac module is part of the package
-        return
-    TRAINERS["sac"] = train_sac
+TRAINERS: dict[str, Callable[[TrainConfig, TrainingRun, dict[str, Any] | None], Path]] = {
+    "ppo": train_ppo, "sac": train_sac}
 
 
 def parse_args(argv: list[str] | None) -> argparse.Namespace:
@@ -288,7 +281,6 @@ def main(argv: list[str] | None = None) -> int:
         if source["algorithm"] != config.algorithm:
             raise SystemExit(f"--init-from {args.init_from} is a {source['algorithm']} checkpoint, not {config.algorithm}")
     torch.set_num_threads(config.threads)
-    _register_sac()
     command = "python -m ds_policy.train " + " ".join(argv if argv is not None else sys.argv[1:])
     run = TrainingRun(config, run_dir, command)
     run.write_config()

@@ -1,0 +1,176 @@
+"""Observation builder node: state, wind and target -> the policy's observation, every k steps.
+
+Subscribes to ``/ds/state_vector``, ``/ds/wind``, ``/ds/wind_gradient`` (every physics step) and
+``/ds/mission`` (target kinematics, k, observation noise); publishes ``/ds/observation`` for the
+steps that start a decision (step % k == 0), stamped with that step's time.
+
+The vector is built by :func:`ds_sim.observations.build_observation` with the observation set
+and scaling stored in the policy file's metadata (parameter ``policy``), then non-finite values
+are mapped as ``SoaringBatch.observe`` maps them, so it is bit-identical to the env's
+observation. Observation noise (the paper's generalization setup) is injected when the mission
+asks for it (``config.obs_noise`` > 0): Gaussian noise of that std on the scaled vector, drawn
+from the generator of the mission's seed after its reset draws, i.e. the very numbers the env
+would draw.
+"""
+
+from __future__ import annotations
+
+import ds_msgs_py  # noqa: F401  (loopback discovery before rclpy loads)
+
+from dataclasses import dataclass
+
+import numpy as np
+from rclpy.node import Node
+
+from ds_msgs_py.node_tools import StartGate, declare_config, run_node
+from ds_msgs_py.topics import (
+    CORE_ROLES,
+    TOPICS,
+    Mission,
+    MessageError,
+    Observation,
+    StateSample,
+    pack_observation,
+    stamp_ns,
+    to_stamp,
+    unpack_horizontal,
+    unpack_mission,
+    unpack_state_vector,
+)
+from ds_policy.policy_file import PolicyFileError, read_metadata, resolve_policy_path
+from ds_sim.config import EnvConfig
+from ds_sim.observations import ObservationSpec, build_observation
+from ds_sim.scenario import DRAWS_PER_RESET
+from ds_sim.wind import WindSample
+
+_PENDING_LIMIT = 64  # partial step readings kept while waiting for the rest (or the mission)
+
+
+@dataclass(frozen=True)
+class ObservationConfig:
+    """Parameters of the observation builder (ROS parameters of the same names)."""
+
+    policy: str = "default"  # policy file (or shipped name) whose metadata defines the observation
+    roles: tuple[str, ...] = CORE_ROLES
+
+
+def spec_from_metadata(meta: dict) -> ObservationSpec:
+    """The :class:`ObservationSpec` a policy file was trained with."""
+    obs = meta["observation"]
+    return ObservationSpec(meta["observation_set"], tuple(obs["features"]), tuple(float(s) for s in obs["scales"]),
+                           float(obs.get("clip", 10.0)))
+
+
+class ObservationBuilder:
+    """The observations of one mission, from the readings of the decision steps (no ROS here)."""
+
+    def __init__(self, spec: ObservationSpec, mission: Mission) -> None:
+        self.spec = spec
+        self.mission = mission
+        config = EnvConfig.from_dict(mission.config)
+        self.k = config.glider.steps_per_decision
+        self.noise_std = config.obs_noise
+        self.rng = np.random.default_rng(mission.seed)
+        self.rng.random(DRAWS_PER_RESET)  # the reset's draws: the env's noise comes next
+
+    def build(self, sample: StateSample, wind: tuple[float, float], gradient: tuple[float, float]) -> Observation:
+        """The observation at ``sample``'s step (scaled, noisy if asked, clipped, float32)."""
+        tx, ty = self.mission.target_at(sample.time)
+        sensed = WindSample(np.array([wind[0]]), np.array([wind[1]]), np.array([gradient[0]]), np.array([gradient[1]]))
+        noise = None
+        if self.noise_std > 0:
+            noise = self.noise_std * self.rng.standard_normal(self.spec.size)[None]
+        with np.errstate(all="ignore"):
+            obs = build_observation(self.spec, sample.state[:, None], sensed, np.array([tx]), np.array([ty]), noise)
+        obs = np.nan_to_num(obs, nan=0.0, posinf=self.spec.clip, neginf=-self.spec.clip)
+        return Observation(to_stamp(sample.time), self.spec.name, self.spec.features, obs[0])
+
+
+class ObservationNode(Node):
+    """Joins the three per-step streams by stamp and publishes an observation per decision."""
+
+    def __init__(self, **node_kwargs) -> None:
+        super().__init__("ds_observation", start_parameter_services=False, **node_kwargs)
+        self.cfg = declare_config(self, ObservationConfig)
+        try:
+            path = resolve_policy_path(self.cfg.policy)
+            self.spec = spec_from_metadata(read_metadata(path))
+        except PolicyFileError as exc:
+            raise SystemExit(f"ds_observation: {exc}") from None
+        self.get_logger().info(f"observation {self.spec.name} ({self.spec.size} inputs) from {path}")
+        self.pub = self.create_publisher(TOPICS["/ds/observation"].msg_type, "/ds/observation",
+                                         TOPICS["/ds/observation"].qos)
+        self.gate = StartGate({"/ds/observation": self.pub}, self.cfg.roles)
+        self.builder: ObservationBuilder | None = None
+        self.readings: dict[int, dict[str, object]] = {}
+        self.unsent: list[Observation] = []
+        for name, handler in (("/ds/state_vector", self._on_state), ("/ds/wind", self._on_wind),
+                              ("/ds/wind_gradient", self._on_gradient), ("/ds/mission", self._on_mission)):
+            self.create_subscription(TOPICS[name].msg_type, name, handler, TOPICS[name].qos)
+        self.create_timer(0.01, self._flush)
+
+    def _on_mission(self, msg) -> None:
+        if self.builder is None:
+            try:
+                self.builder = ObservationBuilder(self.spec, unpack_mission(msg))
+            except (MessageError, ValueError) as exc:
+                self.get_logger().error(f"unusable mission: {exc}")
+                return
+            for key in sorted(self.readings):
+                self._try_build(key)
+
+    def _store(self, key: int, kind: str, value: object) -> None:
+        entry = self.readings.setdefault(key, {})
+        entry[kind] = value
+        if len(entry) == 3:
+            self._try_build(key)
+        if len(self.readings) > _PENDING_LIMIT:
+            del self.readings[min(self.readings)]
+
+    def _on_state(self, msg) -> None:
+        try:
+            sample = unpack_state_vector(msg, require_finite=False)
+        except MessageError as exc:
+            self.get_logger().error(str(exc))
+            return
+        self._store(stamp_ns(to_stamp(sample.time)), "state", sample)
+
+    def _on_wind(self, msg) -> None:
+        self._on_vector(msg, "wind", "/ds/wind")
+
+    def _on_gradient(self, msg) -> None:
+        self._on_vector(msg, "gradient", "/ds/wind_gradient")
+
+    def _on_vector(self, msg, kind: str, topic: str) -> None:
+        try:
+            value = unpack_horizontal(msg, topic)
+        except MessageError as exc:
+            self.get_logger().error(str(exc))
+            return
+        self._store(stamp_ns(msg.header.stamp), kind, value)
+
+    def _try_build(self, key: int) -> None:
+        entry = self.readings.get(key)
+        if self.builder is None or entry is None or len(entry) < 3:
+            return
+        del self.readings[key]
+        sample = entry["state"]
+        if sample.step % self.builder.k:
+            return
+        self.unsent.append(self.builder.build(sample, entry["wind"], entry["gradient"]))
+        self._flush()
+
+    def _flush(self) -> None:
+        if self.unsent and self.gate.check():
+            for obs in self.unsent:
+                self.pub.publish(pack_observation(obs))
+            self.unsent.clear()
+
+
+def main(args: list[str] | None = None) -> int:
+    """``ds-observation-node --ros-args -p policy:=PATH``"""
+    return run_node(ObservationNode, args)
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

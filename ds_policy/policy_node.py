@@ -1,0 +1,203 @@
+"""Policy node: answers each ``/ds/observation`` with ``/ds/action`` (phi rad, C_L).
+
+The ROS parameter ``policy`` names the actor: an exported TorchScript policy file
+(:mod:`ds_policy.policy_file`), the name of a shipped one (``default``), or a PPO training
+checkpoint (``*.ckpt`` of ``ds_policy.train``), which is exported to a policy file on load.
+Setting the parameter at run time loads and checks the new file (metadata, observation set,
+size and scaling equal to the flying one's, finite actions in [-1, 1] on a probe) and swaps it in
+between two decisions (the executor runs one callback at a time); a bad file is refused with a
+log line and a failed parameter result, and the old policy keeps flying.
+
+The action stamp is the observation's. ``/ds/policy_latency`` carries the inference time and
+the observation-receipt-to-publish time of every answer; ``/ds/policy_status`` the loaded file,
+swaps and refusals. A non-finite network output is never sent: it is logged and counted, and
+the simulator treats the decision as unanswered (hold, then failsafe).
+"""
+
+from __future__ import annotations
+
+import ds_msgs_py  # noqa: F401  (loopback discovery before rclpy loads)
+
+import tempfile
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import torch
+from diagnostic_msgs.msg import DiagnosticStatus
+from rcl_interfaces.msg import SetParametersResult
+from rclpy.node import Node
+
+from ds_msgs_py.node_tools import StartGate, declare_config, run_node
+from ds_msgs_py.topics import (
+    CORE_ROLES,
+    POLICY_STATUS_NAME,
+    TOPICS,
+    ActionMap,
+    MessageError,
+    Status,
+    pack_action,
+    pack_status,
+    pack_vector,
+    stamp_seconds,
+    unpack_observation,
+)
+from ds_policy.observation_node import spec_from_metadata
+from ds_policy.policy_file import LoadedPolicy, PolicyFileError, export_policy, load_policy, resolve_policy_path
+from ds_sim.observations import observation_spec
+
+CHECKPOINT_SUFFIX = ".ckpt"
+
+
+@dataclass(frozen=True)
+class PolicyConfig:
+    """Parameters of the policy node (``policy`` may be set again at run time)."""
+
+    policy: str = "default"
+    threads: int = 1  # torch intra-op threads (batch-1 inference gains nothing from more)
+    roles: tuple[str, ...] = CORE_ROLES
+
+
+def export_checkpoint(path: Path) -> Path:
+    """Export the deterministic policy of a PPO training checkpoint to a temporary policy file."""
+    from ds_policy.config import config_from_dict
+    from ds_policy.ppo import PPOAgent
+    from ds_policy.train import test_env_config
+
+    try:
+        payload = torch.load(path, map_location="cpu", weights_only=False)
+        if payload.get("algorithm") != "ppo":
+            raise PolicyFileError(f"{path}: training checkpoints of {payload.get('algorithm')!r} cannot be exported "
+                                  "here (only ppo); export it with ds_policy.train")
+        train_cfg = config_from_dict(payload["config"])
+        env_cfg = test_env_config(train_cfg.env)
+        spec = observation_spec(env_cfg)
+        agent = PPOAgent(spec.size, train_cfg)
+        agent.load_state_dict(payload["agent"])
+    except PolicyFileError:
+        raise
+    except Exception as exc:  # torch.load and state-dict loading raise many kinds
+        raise PolicyFileError(f"{path} is neither a policy file nor a usable training checkpoint: {exc}") from None
+    out = Path(tempfile.mkdtemp(prefix="ds_policy_")) / f"{path.stem}.pt"
+    return export_policy(agent.policy(), out, {
+        "algorithm": "ppo", "observation_set": spec.name, "observation": spec.to_dict(),
+        "reward": env_cfg.reward, "env_config": env_cfg.to_dict(),
+        "training": {"steps": payload.get("step"), "exported_from": str(path)},
+    })
+
+
+def load_any(name_or_path: str) -> LoadedPolicy:
+    """A validated policy from a policy file, a shipped name or a training checkpoint."""
+    path = resolve_policy_path(name_or_path)
+    if path.suffix == CHECKPOINT_SUFFIX:
+        if not path.exists():
+            raise PolicyFileError(f"training checkpoint {path} does not exist")
+        path = export_checkpoint(path)
+    return load_policy(path)
+
+
+class PolicyNode(Node):
+    """TorchScript actor on ``/ds/observation`` -> ``/ds/action``; see the module docstring."""
+
+    def __init__(self, **node_kwargs) -> None:
+        super().__init__("ds_policy", **node_kwargs)
+        self.cfg = declare_config(self, PolicyConfig)
+        torch.set_num_threads(self.cfg.threads)
+        try:
+            self.policy = load_any(self.cfg.policy)
+        except PolicyFileError as exc:
+            raise SystemExit(f"ds_policy: {exc}") from None
+        self.spec = spec_from_metadata(self.policy.metadata)
+        self.action_map = ActionMap.from_metadata(self.policy.metadata)
+        self.swaps = 0
+        self.refusals = 0
+        self.nonfinite = 0
+        self.last_refusal = ""
+        self.latencies: list[float] = []  # inference seconds
+        self.pubs = {name: self.create_publisher(TOPICS[name].msg_type, name, TOPICS[name].qos)
+                     for name in ("/ds/action", "/ds/policy_latency", "/ds/policy_status")}
+        self.gate = StartGate({"/ds/action": self.pubs["/ds/action"]}, self.cfg.roles)
+        self.unanswered: list[tuple] = []  # answers held until the action publisher matched
+        self.create_subscription(TOPICS["/ds/observation"].msg_type, "/ds/observation", self._on_observation,
+                                 TOPICS["/ds/observation"].qos)
+        self.add_on_set_parameters_callback(self._on_set_parameters)
+        self.create_timer(0.01, self._flush)
+        self.get_logger().info(f"flying {self.policy.path} ({self.policy.observation_set}, "
+                               f"{self.policy.metadata.get('algorithm')})")
+        self._publish_status("loaded")
+
+    # ------------------------------------------------------------------ answering
+    def _on_observation(self, msg) -> None:
+        received = time.perf_counter()
+        try:
+            obs = unpack_observation(msg, self.spec.features, self.spec.clip)
+        except MessageError as exc:
+            self.get_logger().error(f"observation refused: {exc}")
+            return
+        t0 = time.perf_counter()
+        action = self.policy(obs.values[None])[0]
+        inference = time.perf_counter() - t0
+        self.latencies.append(inference)
+        if not np.all(np.isfinite(action)):
+            self.nonfinite += 1
+            self.get_logger().error(f"non-finite action {action.tolist()} for t = {stamp_seconds(obs.stamp):.3f} s: "
+                                    "not sent (the simulator holds, then falls back)")
+            self._publish_status("non-finite output")
+            return
+        self.unanswered.append((obs.stamp, *self.action_map.to_controls(action), inference, received))
+        self._flush()
+
+    def _flush(self) -> None:
+        if not self.unanswered or not self.gate.check():
+            return
+        for stamp, bank, lift, inference, received in self.unanswered:
+            self.pubs["/ds/action"].publish(pack_action(stamp, bank, lift))
+            total = time.perf_counter() - received
+            self.pubs["/ds/policy_latency"].publish(pack_vector(stamp_seconds(stamp), inference, total,
+                                                                frame=""))
+        self.unanswered.clear()
+
+    # ------------------------------------------------------------------ swapping
+    def _on_set_parameters(self, params) -> SetParametersResult:
+        for param in params:
+            if param.name != "policy":
+                continue
+            try:
+                candidate = load_any(str(param.value))
+                self._check_compatible(candidate)
+            except PolicyFileError as exc:
+                self.refusals += 1
+                self.last_refusal = str(exc)
+                self.get_logger().error(f"policy swap refused, still flying {self.policy.path.name}: {exc}")
+                self._publish_status("swap refused")
+                return SetParametersResult(successful=False, reason=str(exc))
+            self.policy = candidate
+            self.action_map = ActionMap.from_metadata(candidate.metadata)
+            self.swaps += 1
+            self.get_logger().info(f"policy swapped to {candidate.path}")
+            self._publish_status("swapped")
+        return SetParametersResult(successful=True)
+
+    def _check_compatible(self, candidate: LoadedPolicy) -> None:
+        candidate.check_matches(self.policy.observation_set, self.policy.observation_size)
+        if spec_from_metadata(candidate.metadata) != self.spec:
+            raise PolicyFileError(f"{candidate.path}: its observation scaling differs from the flying policy's "
+                                  "(the observation builder cannot change it in flight)")
+
+    def _publish_status(self, event: str) -> None:
+        level = DiagnosticStatus.ERROR if event in ("swap refused", "non-finite output") else DiagnosticStatus.OK
+        values = {"event": event, "policy": str(self.policy.path), "observation_set": self.policy.observation_set,
+                  "swaps": self.swaps, "refusals": self.refusals, "nonfinite_outputs": self.nonfinite,
+                  "last_refusal": self.last_refusal}
+        self.pubs["/ds/policy_status"].publish(
+            pack_status(Status(level, POLICY_STATUS_NAME, f"{event}: {self.policy.path.name}", values)))
+
+
+def main(args: list[str] | None = None) -> int:
+    """``ds-policy-node --ros-args -p policy:=PATH`` (set ``policy`` again to swap in flight)."""
+    return run_node(PolicyNode, args)
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

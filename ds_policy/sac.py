@@ -1,0 +1,226 @@
+"""Soft actor-critic (Haarnoja et al. 2018) over the batched environment (read top to bottom).
+
+Twin Q critics with Polyak-averaged targets, a tanh-squashed Gaussian actor, automatic entropy
+temperature. Every vector step adds B transitions to the replay buffer and, after the warm-up
+of random actions, makes ``updates_per_env_step`` gradient updates. Observations are the env's
+scaled observations (no running normalisation: the exported module carries an identity
+normaliser). Timeouts are treated as terminal.
+"""
+
+from __future__ import annotations
+
+import copy
+import time
+from typing import Any
+
+import numpy as np
+import torch
+from torch import nn
+
+from ds_policy.config import SACConfig, TrainConfig
+from ds_policy.curriculum import PsiTCurriculum
+from ds_policy.networks import DeterministicPolicy, QCritic, RunningNormalizer, SquashedGaussianActor
+
+
+def sac_target(reward: torch.Tensor, done: torch.Tensor, q1_next: torch.Tensor, q2_next: torch.Tensor,
+               next_log_prob: torch.Tensor, alpha: float | torch.Tensor, gamma: float) -> torch.Tensor:
+    """Soft Bellman target r + gamma (1 - done) (min(Q1', Q2') - alpha log pi(a'|s'))."""
+    return reward + gamma * (1.0 - done) * (torch.min(q1_next, q2_next) - alpha * next_log_prob)
+
+
+class ReplayBuffer:
+    """Circular float32 buffer of (obs, action, reward, next_obs, done)."""
+
+    def __init__(self, capacity: int, obs_size: int) -> None:
+        self.capacity = capacity
+        self.obs = np.zeros((capacity, obs_size), np.float32)
+        self.next_obs = np.zeros((capacity, obs_size), np.float32)
+        self.actions = np.zeros((capacity, 2), np.float32)
+        self.rewards = np.zeros(capacity, np.float32)
+        self.dones = np.zeros(capacity, np.float32)
+        self.position = 0
+        self.size = 0
+
+    def add(self, obs: np.ndarray, action: np.ndarray, reward: np.ndarray, next_obs: np.ndarray,
+            done: np.ndarray) -> None:
+        n = obs.shape[0]
+        idx = (self.position + np.arange(n)) % self.capacity
+        self.obs[idx], self.actions[idx], self.rewards[idx] = obs, action, reward
+        self.next_obs[idx], self.dones[idx] = next_obs, done
+        self.position = int((self.position + n) % self.capacity)
+        self.size = min(self.size + n, self.capacity)
+
+    def sample(self, batch_size: int, rng: np.random.Generator) -> dict[str, torch.Tensor]:
+        idx = rng.integers(0, self.size, batch_size)
+        return {"obs": torch.from_numpy(self.obs[idx]), "actions": torch.from_numpy(self.actions[idx]),
+                "rewards": torch.from_numpy(self.rewards[idx]), "next_obs": torch.from_numpy(self.next_obs[idx]),
+                "dones": torch.from_numpy(self.dones[idx])}
+
+
+class SACAgent:
+    """Actor, twin critics and their targets, temperature, optimisers and the update rule."""
+
+    def __init__(self, obs_size: int, config: TrainConfig) -> None:
+        self.cfg: SACConfig = config.sac
+        c, net = self.cfg, config.network
+        self.actor = SquashedGaussianActor(obs_size, net)
+        self.q1, self.q2 = QCritic(obs_size, net), QCritic(obs_size, net)
+        self.q1_target, self.q2_target = copy.deepcopy(self.q1), copy.deepcopy(self.q2)
+        self.log_alpha = torch.tensor(float(np.log(c.initial_alpha)), requires_grad=True)
+        self.actor_opt = torch.optim.Adam(self.actor.parameters(), lr=c.learning_rate, weight_decay=c.weight_decay)
+        self.critic_opt = torch.optim.Adam([*self.q1.parameters(), *self.q2.parameters()], lr=c.learning_rate,
+                                           weight_decay=c.weight_decay)
+        self.alpha_opt = torch.optim.Adam([self.log_alpha], lr=c.learning_rate)
+        self.normalizer = RunningNormalizer(obs_size)  # identity: SAC sees the env's scaled observations
+
+    @property
+    def alpha(self) -> torch.Tensor:
+        return self.log_alpha.exp()
+
+    def _clip(self, params: Any) -> None:
+        if self.cfg.max_grad_norm > 0:
+            nn.utils.clip_grad_norm_(params, self.cfg.max_grad_norm)
+
+    def update(self, batch: dict[str, torch.Tensor]) -> dict[str, float]:
+        c = self.cfg
+        alpha = self.alpha.detach()
+        with torch.no_grad():
+            next_action, next_log_prob = self.actor.sample(batch["next_obs"])
+            target = sac_target(batch["rewards"], batch["dones"], self.q1_target(batch["next_obs"], next_action),
+                                self.q2_target(batch["next_obs"], next_action), next_log_prob, alpha, c.gamma)
+        q1, q2 = self.q1(batch["obs"], batch["actions"]), self.q2(batch["obs"], batch["actions"])
+        critic_loss = 0.5 * ((q1 - target).pow(2).mean() + (q2 - target).pow(2).mean())
+        self.critic_opt.zero_grad()
+        critic_loss.backward()
+        self._clip([*self.q1.parameters(), *self.q2.parameters()])
+        self.critic_opt.step()
+
+        action, log_prob = self.actor.sample(batch["obs"])
+        q_pi = torch.min(self.q1(batch["obs"], action), self.q2(batch["obs"], action))
+        actor_loss = (alpha * log_prob - q_pi).mean()
+        self.actor_opt.zero_grad()
+        actor_loss.backward()
+        self._clip(self.actor.parameters())
+        self.actor_opt.step()
+
+        alpha_loss = -(self.log_alpha * (log_prob.detach() + c.target_entropy)).mean()
+        self.alpha_opt.zero_grad()
+        alpha_loss.backward()
+        self.alpha_opt.step()
+
+        with torch.no_grad():
+            for net, target_net in ((self.q1, self.q1_target), (self.q2, self.q2_target)):
+                for p, tp in zip(net.parameters(), target_net.parameters()):
+                    tp.mul_(1.0 - c.tau).add_(c.tau * p)
+        return {"critic_loss": critic_loss.item(), "actor_loss": actor_loss.item(), "alpha": alpha.item(),
+                "entropy": -log_prob.mean().item()}
+
+    @torch.no_grad()
+    def act(self, obs: np.ndarray) -> np.ndarray:
+        action, _ = self.actor.sample(torch.from_numpy(obs))
+        return action.numpy()
+
+    def policy(self) -> DeterministicPolicy:
+        return DeterministicPolicy(copy.deepcopy(self.normalizer), copy.deepcopy(self.actor)).eval()
+
+    def state_dict(self) -> dict[str, Any]:
+        return {name: getattr(self, name).state_dict() for name in
+                ("actor", "q1", "q2", "q1_target", "q2_target", "actor_opt", "critic_opt", "alpha_opt")} | {
+            "log_alpha": self.log_alpha.detach().clone()}
+
+    def load_state_dict(self, state: dict[str, Any]) -> None:
+        for name in ("actor", "q1", "q2", "q1_target", "q2_target"):
+            getattr(self, name).load_state_dict(state[name])
+        for name in ("actor_opt", "critic_opt", "alpha_opt"):
+            if name in state:
+                getattr(self, name).load_state_dict(state[name])
+        with torch.no_grad():
+            self.log_alpha.copy_(state["log_alpha"])
+
+
+def train_sac(cfg: TrainConfig, run: Any, resume: dict[str, Any] | None) -> Any:
+    """The SAC training loop (same run directory, logging and checkpoints as PPO)."""
+    from ds_policy.train import record_endings, training_env_config
+    from ds_sim.vector_env import DynamicSoaringVectorEnv
+
+    c = cfg.sac
+    curriculum = PsiTCurriculum(cfg.curriculum)
+    env = DynamicSoaringVectorEnv(cfg.env.num_envs, training_env_config(cfg.env, curriculum.range_deg))
+    obs_size = env.single_observation_space.shape[0]
+    agent = SACAgent(obs_size, cfg)
+    buffer = ReplayBuffer(c.buffer_size, obs_size)
+    rng = np.random.default_rng(cfg.seed)
+    if resume is None:
+        torch.manual_seed(cfg.seed)
+        obs, _ = env.reset(seed=cfg.seed * 100_000)
+        step, updates, debt = 0, 0, 0.0
+        next_eval, next_ckpt = cfg.eval_every_steps, cfg.checkpoint_every_steps
+    else:
+        agent.load_state_dict(resume["agent"])
+        curriculum.load_state_dict(resume["curriculum"])
+        env.batch, env._started, obs = resume["env_batch"], True, resume["obs"]
+        if "buffer" in resume:
+            buffer = resume["buffer"]
+        rng = resume["rng"]
+        step, updates, debt = resume["step"], resume["updates"], resume["debt"]
+        next_eval, next_ckpt = resume["next_eval"], resume["next_ckpt"]
+        run.restore(resume)
+
+    def checkpoint() -> None:
+        run.save_checkpoint({"algorithm": "sac", "agent": agent.state_dict(), "curriculum": curriculum.state_dict(),
+                             "env_batch": env.batch, "obs": obs, "buffer": buffer, "rng": rng, "step": step,
+                             "updates": updates, "debt": debt, "next_eval": next_eval, "next_ckpt": next_ckpt})
+
+    stats: dict[str, float] = {}
+    window_start, window_steps = time.time(), 0
+    try:
+        while step < cfg.total_steps:
+            if step < c.warmup_steps:
+                action = rng.uniform(-1.0, 1.0, (env.num_envs, 2)).astype(np.float32)
+            else:
+                action = agent.act(obs)
+            next_obs, reward, terminated, truncated, info = env.step(action)
+            done = terminated | truncated
+            real_next = next_obs.copy()
+            if "_final_obs" in info:
+                real_next[info["_final_obs"]] = info["final_obs"][info["_final_obs"]]
+            buffer.add(obs, action, reward, real_next, done)
+            record_endings(info, run, curriculum)
+            obs = next_obs
+            step += env.num_envs
+            window_steps += env.num_envs
+            if step >= c.warmup_steps:
+                debt += c.updates_per_env_step
+                while debt >= 1.0:
+                    stats = agent.update(buffer.sample(c.batch_size, rng))
+                    updates += 1
+                    debt -= 1.0
+            if curriculum.maybe_widen(step):
+                env.set_psi_t_range(*curriculum.range_deg)
+            eval_sr = float("nan")
+            if step >= next_eval:
+                eval_sr = run.evaluate_and_export(agent.policy(), step)
+                next_eval += cfg.eval_every_steps
+            now = time.time()
+            if now - window_start >= cfg.log_every_seconds or not np.isnan(eval_sr):
+                speed = window_steps / max(now - window_start, 1e-9)
+                recent = np.array(run.recent) if run.recent else np.array([""])
+                run.log({"step": step, "minutes": round(run.elapsed / 60, 3), "steps_per_s": round(speed),
+                         "updates": updates, "train_success": float(np.mean(recent == "success")),
+                         "train_crash": float(np.mean(recent == "crash")),
+                         "train_timeout": float(np.mean(recent == "timeout")),
+                         "psi_t_low": curriculum.low, "psi_t_high": curriculum.high, "eval_success": eval_sr,
+                         **{k: stats.get(k, float("nan")) for k in ("critic_loss", "actor_loss", "alpha", "entropy")}})
+                run.progress(step, speed, curriculum, f"alpha {stats.get('alpha', float('nan')):.3f}", force=True)
+                window_start, window_steps = now, 0
+            if step >= next_ckpt:
+                checkpoint()
+                next_ckpt += cfg.checkpoint_every_steps
+    except KeyboardInterrupt:
+        checkpoint()
+        print(f"stopped at step {step}: checkpoint written to {run.dir / 'last.ckpt'}", flush=True)
+        raise SystemExit(130) from None
+    run.evaluate_and_export(agent.policy(), step)
+    checkpoint()
+    run.export(agent.policy(), run.dir / "final.pt", step, {"selection_success_rate": run.evaluations[-1]["success_rate"]})
+    return run.dir / "best.pt"
