@@ -1,0 +1,253 @@
+"""Figures of the evaluation suites (matplotlib, Agg backend, PNG).
+
+Every function takes analysis results (the objects of :mod:`ds_mission.evaluation`,
+:mod:`ds_mission.phases`, :mod:`ds_mission.control_law`, :mod:`ds_mission.generalization`),
+writes one PNG to ``path`` and returns the path. Blank map cells had too few samples.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+
+from ds_mission.control_law import ACTIONS, PLANES, load_limit_airspeed  # noqa: E402
+from ds_mission.generalization import SweepGrid  # noqa: E402
+from ds_mission.statistics import BinnedRates, Map2D, centres  # noqa: E402
+from ds_sim.config import GliderParams  # noqa: E402
+
+LABELS = {
+    "psi_t_deg": r"$\psi_t$ (deg)", "w_ref": r"$w_\mathrm{ref}$ (m/s)", "delta": r"$\delta$ (m)",
+    "dx_e": r"$\Delta x_e$ (m)", "dy_e": r"$\Delta y_e$ (m)", "u_x_e": r"$u_{x,e}$ (m/s)", "u_z": r"$u_z$ (m/s)",
+    "w_x_e": r"$w_{x,e}$ (m/s)", "w_y_e": r"$w_{y,e}$ (m/s)", "bank_deg": r"$\phi$ (deg)",
+    "lift_coefficient": r"$C_L$", "sir": "SiR", "t_star": r"$t^*$ (s)", "u_star": r"$u(t^*)$ (m/s)",
+    "z_star_rel": r"$z(t^*) - z_0$ (m)", "de_ds": r"$\Delta e$ DS (J)", "de_tg": r"$\Delta e$ TG (J)",
+    "dek_ds": r"$\Delta e_k$ DS (J)", "dek_tg": r"$\Delta e_k$ TG (J)", "dep_ds": r"$\Delta e_p$ DS (J)",
+    "dep_tg": r"$\Delta e_p$ TG (J)", "vnet_ds": r"$\bar v_\mathrm{net}$ DS (m/s)",
+    "vnet_tg": r"$\bar v_\mathrm{net}$ TG (m/s)", "length": r"$l$ (m)", "intensity": r"$M$",
+    "target_distance": r"$d_t$ (m)", "speed": r"$v_{t,m}$ (m/s)", "heading": r"$\psi_{t,m}$ (deg)",
+    "psi_w_deg": r"$\psi_w$ (deg)",
+}
+DIVERGING = {"bank_deg", "z_star_rel", "de_ds", "de_tg", "dek_ds", "dek_tg", "dep_ds", "dep_tg"}
+
+
+def _save(fig: plt.Figure, path: str | Path) -> Path:
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=90, bbox_inches="tight")
+    plt.close(fig)
+    return path
+
+
+def _label(name: str) -> str:
+    return LABELS.get(name, name)
+
+
+def _draw_map(ax: plt.Axes, m: Map2D, title: str, vmin: float | None = None, vmax: float | None = None,
+              cmap: str = "viridis", contour: float | None = None) -> None:
+    value = np.ma.masked_invalid(m.value)
+    if title in DIVERGING or cmap == "RdBu_r":
+        finite = np.abs(m.value[np.isfinite(m.value)])
+        bound = float(finite.max()) if finite.size and finite.max() > 0 else 1.0
+        vmin, vmax, cmap = -bound, bound, "RdBu_r"
+    mesh = ax.pcolormesh(m.x_edges, m.y_edges, value, cmap=cmap, vmin=vmin, vmax=vmax, shading="flat")
+    plt.colorbar(mesh, ax=ax, shrink=0.85)
+    finite = np.isfinite(m.value)
+    if contour is not None and finite.sum() >= 4 and m.value.shape[0] > 1 and m.value.shape[1] > 1:
+        filled = np.where(finite, m.value, 0.0)
+        if filled.min() < contour < filled.max():
+            ax.contour(centres(m.x_edges), centres(m.y_edges), filled, levels=[contour], colors="white",
+                       linestyles="--", linewidths=1.5)
+    ax.set_xlabel(_label(m.x_name))
+    ax.set_ylabel(_label(m.y_name))
+    ax.set_title(_label(title), fontsize=9)
+
+
+def outcome_bins_figure(by_bin: dict[str, dict[str, BinnedRates]], path: str | Path) -> Path:
+    """Success, crash and timeout rate with Wilson 95 % bars, one panel per binned variable."""
+    fig, axes = plt.subplots(1, len(by_bin), figsize=(5 * len(by_bin), 3.6), squeeze=False)
+    for ax, (name, rates) in zip(axes[0], by_bin.items()):
+        for outcome, colour in (("success", "tab:green"), ("crash", "tab:red"), ("timeout", "tab:orange")):
+            r = rates[outcome]
+            x = centres(r.edges)
+            err = np.array([r.rate - r.ci_low, r.ci_high - r.rate])
+            ax.errorbar(x, 100 * r.rate, yerr=100 * np.nan_to_num(err), fmt="o-", color=colour, capsize=3,
+                        label=outcome)
+        ax.set_xlabel(_label(name))
+        ax.set_ylabel("rate (%)")
+        ax.set_ylim(-3, 103)
+        ax.grid(alpha=0.3)
+    axes[0][0].legend(fontsize=8)
+    return _save(fig, path)
+
+
+def outcome_maps_figure(maps: dict[str, dict[str, Map2D]], path: str | Path, contour: float = 0.9) -> Path:
+    """Rows: one plane each; columns: success (with the SR contour), crash, timeout rate."""
+    fig, axes = plt.subplots(len(maps), 3, figsize=(13, 3.6 * len(maps)), squeeze=False)
+    for row, plane in zip(axes, maps.values()):
+        for ax, outcome in zip(row, ("success", "crash", "timeout")):
+            _draw_map(ax, plane[outcome], f"{outcome} rate", 0.0, 1.0, "viridis" if outcome == "success" else "magma",
+                      contour if outcome == "success" else None)
+    return _save(fig, path)
+
+
+def phase_maps_figure(maps: dict[str, Map2D], path: str | Path) -> Path:
+    """SiR, t*, u(t*), z(t*) - z0, then per phase Delta e, Delta e_k, Delta e_p, mean v_net."""
+    names = ["sir", "t_star", "u_star", "z_star_rel", "de_ds", "dek_ds", "dep_ds", "vnet_ds",
+             "de_tg", "dek_tg", "dep_tg", "vnet_tg"]
+    fig, axes = plt.subplots(3, 4, figsize=(17, 10.5))
+    for ax, name in zip(axes.flat, names):
+        _draw_map(ax, maps[name], name, *((0.0, 1.0) if name == "sir" else (None, None)))
+    return _save(fig, path)
+
+
+def time_series_figure(example: dict[str, Any] | None, path: str | Path) -> Path:
+    """One flight (paper Fig. 2 A-D): u, v_net, z; e, e_k, e_p; theta, psi; C_L, phi; t* grey."""
+    fig, axes = plt.subplots(4, 1, figsize=(8, 10), sharex=True)
+    if example is None:
+        axes[0].text(0.5, 0.5, "no successful flight", ha="center", transform=axes[0].transAxes)
+        return _save(fig, path)
+    f, g = example["flight"], example["glider"]
+    t = f["time"]
+    e_k, e_p = 0.5 * g.mass * f["u"] ** 2, g.mass * g.gravity * f["z"]
+    axes[0].plot(t, f["u"], label="u (m/s)")
+    axes[0].plot(t, f["v_net"], label=r"$v_\mathrm{net}$ (m/s)")
+    axes[0].plot(t, f["z"], label="z (m)")
+    axes[0].axhline(example["z0"], color="k", lw=0.5, ls=":")
+    axes[1].plot(t, (e_k + e_p) / 1e3, label="e (kJ)")
+    axes[1].plot(t, e_k / 1e3, label=r"$e_k$ (kJ)")
+    axes[1].plot(t, e_p / 1e3, label=r"$e_p$ (kJ)")
+    axes[2].plot(t, np.degrees(f["theta"]), label=r"$\theta$ (deg)")
+    axes[2].plot(t, np.degrees(np.unwrap(f["psi"])), label=r"$\psi$ (deg)")
+    axes[3].plot(t, f["lift_coefficient"], label=r"$C_L$")
+    ax_phi = axes[3].twinx()
+    ax_phi.plot(t, np.degrees(f["bank"]), color="tab:red", lw=0.8, label=r"$\phi$ (deg)")
+    ax_phi.set_ylabel(r"$\phi$ (deg)", color="tab:red")
+    for ax in axes:
+        if np.isfinite(example["t_star"]):
+            ax.axvline(example["t_star"], color="grey", lw=2, alpha=0.6)
+        ax.legend(fontsize=8, loc="upper left")
+        ax.grid(alpha=0.3)
+    axes[-1].set_xlabel("t (s)")
+    axes[0].set_title(f"psi_t = {example['psi_t_deg']:.0f} deg, w_ref = {example['w_ref']:.1f} m/s, "
+                      f"delta = {example['delta']:.2f} m, t* = {example['t_star']:.1f} s", fontsize=9)
+    return _save(fig, path)
+
+
+def control_law_figure(maps: dict[str, dict[str, Map2D]], samples: dict[str, np.ndarray] | None, phase: int,
+                       glider: GliderParams, load_limit: float, wind_circles: tuple[float, ...],
+                       path: str | Path) -> Path:
+    """Rows: (dx_e, dy_e), (u_x_e, u_z), (w_x_e, w_y_e). Columns 1-2: one flight's samples of
+    this phase coloured by phi and C_L; columns 3-4: the occupancy-filtered mean phi and C_L."""
+    fig, axes = plt.subplots(3, 4, figsize=(18, 12))
+    episode = None
+    if samples is not None and samples["episode"].size:
+        episode = samples["episode"][np.flatnonzero(samples["phase"] == phase)[:1]]
+    for row, (x, y) in zip(axes, PLANES):
+        plane = maps[f"{x}|{y}"]
+        for col, action in enumerate(ACTIONS):
+            ax = row[col]
+            if episode is not None and episode.size:
+                sel = (samples["episode"] == episode[0]) & (samples["phase"] == phase)  # type: ignore[index]
+                sc = ax.scatter(samples[x][sel], samples[y][sel], c=samples[action][sel], s=6,  # type: ignore[index]
+                                cmap="RdBu_r" if action == "bank_deg" else "viridis")
+                plt.colorbar(sc, ax=ax, shrink=0.85)
+            ax.set_xlabel(_label(x))
+            ax.set_ylabel(_label(y))
+            ax.set_title(f"one flight, {_label(action)}", fontsize=9)
+            _draw_map(row[col + 2], plane[action], action,
+                      cmap="RdBu_r" if action == "bank_deg" else "viridis")
+        for ax in row:
+            if (x, y) == ("u_x_e", "u_z"):
+                _circle(ax, load_limit_airspeed(glider, load_limit), f"n = {load_limit:g} at C_L,max")
+            if (x, y) == ("w_x_e", "w_y_e"):
+                for radius in wind_circles:
+                    _circle(ax, radius, f"|w| = {radius:g} m/s")
+    return _save(fig, path)
+
+
+def _circle(ax: plt.Axes, radius: float, label: str) -> None:
+    a = np.linspace(0, 2 * np.pi, 200)
+    xlim, ylim = ax.get_xlim(), ax.get_ylim()
+    ax.plot(radius * np.cos(a), radius * np.sin(a), "k--", lw=1, label=label)
+    ax.set_xlim(xlim)
+    ax.set_ylim(ylim)
+
+
+def sweep_grid_figure(grids: dict[str, SweepGrid], path: str | Path, outcome: str = "success") -> Path:
+    """One categorical heatmap of ``outcome`` rate (%) per grid, values written in the cells."""
+    fig, axes = plt.subplots(1, len(grids), figsize=(5.2 * len(grids), 4.2), squeeze=False)
+    for ax, (title, grid) in zip(axes[0], grids.items()):
+        rate = 100 * np.asarray(grid.rate[outcome], dtype=float)
+        im = ax.imshow(np.ma.masked_invalid(rate), origin="lower", aspect="auto", vmin=0, vmax=100,
+                       cmap="viridis" if outcome == "success" else "magma")
+        plt.colorbar(im, ax=ax, shrink=0.85, label=f"{outcome} rate (%)")
+        ax.set_xticks(range(len(grid.x_values)), [f"{v:g}" for v in grid.x_values], rotation=45, fontsize=7)
+        ax.set_yticks(range(len(grid.y_values)), [f"{v:g}" for v in grid.y_values], fontsize=7)
+        for (j, i), v in np.ndenumerate(rate):
+            if np.isfinite(v):
+                ax.text(i, j, f"{v:.0f}", ha="center", va="center", fontsize=6, color="w" if v < 60 else "k")
+        ax.set_xlabel(_label(grid.x_name))
+        ax.set_ylabel(_label(grid.y_name))
+        ax.set_title(title, fontsize=9)
+    return _save(fig, path)
+
+
+def rate_curve_figure(curve: dict[str, Any], path: str | Path) -> Path:
+    """Success, crash and timeout rate against one swept value, Wilson bars on success."""
+    fig, ax = plt.subplots(figsize=(5.5, 3.8))
+    x = np.asarray(curve["x_values"], dtype=float)
+    sr = np.asarray(curve["success_rate"], dtype=float)
+    err = np.nan_to_num([sr - np.asarray(curve["ci_low"]), np.asarray(curve["ci_high"]) - sr])
+    ax.errorbar(x, 100 * sr, yerr=100 * err, fmt="o-", color="tab:green", capsize=3, label="success")
+    ax.plot(x, 100 * np.asarray(curve["crash_rate"]), "s--", color="tab:red", label="crash")
+    ax.plot(x, 100 * np.asarray(curve["timeout_rate"]), "^--", color="tab:orange", label="timeout")
+    ax.set_xlabel(_label(curve["x"]))
+    ax.set_ylabel("rate (%)")
+    ax.set_ylim(-3, 103)
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8)
+    return _save(fig, path)
+
+
+def envelope_figure(envelope: dict[str, Any], path: str | Path) -> Path:
+    """Polar ground-speed envelope (mean, 10-90 % band) against heading relative to the wind,
+    mirrored onto the full circle; 0 deg = downwind, pointing up."""
+    fig = plt.figure(figsize=(5.5, 5.5))
+    ax = fig.add_subplot(projection="polar")
+    ax.set_theta_zero_location("N")
+    mid = np.radians(centres(envelope["heading_edges_deg"]))
+    for key, stats in envelope["w_ref"].items():
+        mean = np.array([np.nan if v is None else v for v in stats["mean"]], dtype=float)
+        lo = np.array([np.nan if v is None else v for v in stats["p10"]], dtype=float)
+        hi = np.array([np.nan if v is None else v for v in stats["p90"]], dtype=float)
+        theta = np.concatenate([mid, 2 * np.pi - mid[::-1]])
+        line = ax.plot(theta, np.concatenate([mean, mean[::-1]]), label=f"w_ref = {key} m/s")[0]
+        ax.fill_between(theta, np.concatenate([lo, lo[::-1]]), np.concatenate([hi, hi[::-1]]),
+                        color=line.get_color(), alpha=0.15)
+    ax.set_title("ground speed (m/s) vs heading relative to the wind", fontsize=9)
+    ax.legend(fontsize=8, loc="lower left", bbox_to_anchor=(-0.1, -0.15))
+    return _save(fig, path)
+
+
+def eta_epsilon_figure(density: dict[str, Any], path: str | Path) -> Path:
+    """Log-scaled joint density of (eta, epsilon) with contours."""
+    fig, ax = plt.subplots(figsize=(5.5, 4.5))
+    if density["samples"] >= 2:
+        d = np.asarray(density["density"], dtype=float)
+        logd = np.ma.masked_invalid(np.log10(np.where(d > 0, d, np.nan)))
+        xe, ye = np.asarray(density["eta_edges"]), np.asarray(density["epsilon_edges"])
+        mesh = ax.pcolormesh(xe, ye, logd, cmap="magma", shading="flat")
+        plt.colorbar(mesh, ax=ax, label="log10 density")
+        if np.isfinite(logd.filled(np.nan)).sum() >= 4:
+            ax.contour(centres(xe), centres(ye), logd.filled(logd.min()), levels=4, colors="w", linewidths=0.7)
+    else:
+        ax.text(0.5, 0.5, "no samples", ha="center", transform=ax.transAxes)
+    ax.set_xlabel(r"$\eta$ = harvest / drag loss")
+    ax.set_ylabel(r"$\epsilon$ = progress / ground path")
+    return _save(fig, path)
