@@ -1,0 +1,91 @@
+"""The mission's referee: success, crash and timeout from the state stream, as the env judges.
+
+:class:`MissionJudge` keeps its own :class:`ds_sim.batch.SoaringBatch` with the mission's episode
+(same seed and reset options as the simulator's) for the target and the end conditions
+(``SoaringBatch.end_conditions``), and applies the env's order: success before crash; of the
+crash reasons altitude before airspeed before flight-path angle, and a non-finite state above
+all; timeout after N decisions. The reset state is not judged (the env does not judge it).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from ds_msgs_py.topics import StateSample
+from ds_sim.batch import CRASH_REASONS, SoaringBatch
+from ds_sim.config import EnvConfig
+from ds_sim.dynamics import energy
+
+_ALTITUDE, _AIRSPEED, _STEEP, _NONFINITE = (str(r) for r in CRASH_REASONS[1:5])
+
+
+@dataclass(frozen=True)
+class Verdict:
+    """How a mission ended: ``outcome`` success | crash | timeout, and why."""
+
+    outcome: str
+    reason: str
+    time: float  # s
+    decisions: int
+
+
+class MissionJudge:
+    """Judges one episode of ``config`` recreated from ``seed`` and reset ``options``."""
+
+    def __init__(self, config: EnvConfig, seed: int, options: dict[str, Any] | None) -> None:
+        self.config = config
+        self.batch = SoaringBatch(config, 1)
+        self.batch.seed([seed])
+        self.batch.reset_slots(np.array([0]), options or None)
+        self.k = config.glider.steps_per_decision
+        self.initial_state = self.batch.state[:, 0].copy()
+        self.initial_energy = float(energy(self.batch.state, config.glider)[0])
+
+    @property
+    def target(self) -> tuple[float, float]:
+        """Target position (m, world) at t = 0."""
+        return float(self.batch.target0[0, 0]), float(self.batch.target0[1, 0])
+
+    @property
+    def target_velocity(self) -> tuple[float, float]:
+        """Target velocity (m/s, world); zero for a static target."""
+        return float(self.batch.target_velocity[0, 0]), float(self.batch.target_velocity[1, 0])
+
+    def target_at(self, seconds: float) -> tuple[float, float]:
+        tx, ty = self.batch.target(np.array([seconds]))
+        return float(tx[0]), float(ty[0])
+
+    def distance(self, sample: StateSample) -> float:
+        """Horizontal distance (m) from the bird to the target at the sample's time."""
+        tx, ty = self.target_at(sample.time)
+        return float(np.hypot(tx - sample.state[3], ty - sample.state[4]))
+
+    def energy_gained(self, sample: StateSample) -> float:
+        """Air-relative energy gained since the start, J."""
+        return float(energy(sample.state[:, None], self.config.glider)[0]) - self.initial_energy
+
+    def judge(self, sample: StateSample) -> Verdict | None:
+        """The verdict after the physics step of ``sample``, or None while the flight goes on."""
+        if sample.step == 0:
+            return None
+        b = self.batch
+        b.state[:, 0] = sample.state
+        b.time[0] = sample.time
+        decisions = -(-sample.step // self.k)  # the decision under way counts, as in the env
+        with np.errstate(invalid="ignore"):
+            success, low, slow, steep = (bool(m[0]) for m in b.end_conditions())
+        if success:
+            return Verdict("success", "", sample.time, decisions)
+        if low or slow or steep:
+            if not np.all(np.isfinite(sample.state)):
+                reason = _NONFINITE
+            else:
+                reason = _ALTITUDE if low else _AIRSPEED if slow else _STEEP
+            return Verdict("crash", reason, sample.time, decisions)
+        if sample.step % self.k == 0 and decisions >= self.config.max_decisions:
+            return Verdict("timeout", f"{self.config.max_decisions} decisions without reaching the target",
+                           sample.time, decisions)
+        return None

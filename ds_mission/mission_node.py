@@ -1,0 +1,187 @@
+"""Mission node: picks (or reads) the mission, publishes it and the target, judges the flight.
+
+The mission is an episode of the env: a seed, reset options that pin any of psi_t (target
+direction relative to the wind), w_ref, delta, z0, psi_w, target distance, start state, target
+and target velocity (everything left open is drawn from the seed, as the env draws it), and the
+env configuration (moving target, observation noise, observation set, N ...). The parameters
+``seed``, ``options`` and ``config`` give it, or ``mission_file`` (a JSON file with those keys).
+
+Publishes ``/ds/mission`` (latched JSON the simulator and the observation builder start from),
+``/ds/target`` (at the start; every decision for a moving target) and ``/ds/mission_status``
+(latched; progress every ``status_period`` decisions, every change of autopilot, the outcome).
+The observation noise of the paper's generalization setup is asked for through the mission
+(``config.obs_noise``): the observation builder injects it with the env's own random draws.
+Success, crash and timeout are judged from ``/ds/state_vector`` by :class:`MissionJudge`, exactly
+as the env judges; a flight the simulator aborts (silent policy) ends as a timeout with the
+simulator's reason.
+"""
+
+from __future__ import annotations
+
+import ds_msgs_py  # noqa: F401  (loopback discovery before rclpy loads)
+
+import json
+import math
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from diagnostic_msgs.msg import DiagnosticStatus
+from rclpy.node import Node
+
+from ds_mission.judge import MissionJudge, Verdict
+from ds_msgs_py.node_tools import declare_config, run_node
+from ds_msgs_py.topics import (
+    MISSION_STATUS_NAME,
+    RUNNING,
+    SIM_STATUS_NAME,
+    TOPICS,
+    MessageError,
+    Mission,
+    StateSample,
+    Status,
+    pack_mission,
+    pack_status,
+    pack_target,
+    unpack_state_vector,
+    unpack_status,
+)
+from ds_sim.config import make_config
+
+_LEVEL = {RUNNING: DiagnosticStatus.OK, "success": DiagnosticStatus.OK, "crash": DiagnosticStatus.ERROR,
+          "timeout": DiagnosticStatus.WARN}
+
+
+@dataclass(frozen=True)
+class MissionConfig:
+    """Parameters of the mission node (ROS parameters of the same names)."""
+
+    seed: int = 0
+    episode: int = 0
+    options: str = "{}"  # JSON: the env's reset options (psi_t_deg, w_ref, delta, target_distance, state, ...)
+    config: str = "{}"  # JSON: make_config keyword arguments (moving_target, obs_noise, max_decisions, ...)
+    mission_file: str = ""  # JSON file with "seed", "options", "config"; overrides the three above
+    status_period: int = 10  # decisions between progress statuses
+
+
+@dataclass(frozen=True)
+class MissionPlan:
+    """The mission as asked for: seed, reset options and env-config keyword arguments."""
+
+    seed: int
+    options: dict[str, Any]
+    config: dict[str, Any]
+
+    @classmethod
+    def from_node_config(cls, cfg: MissionConfig) -> "MissionPlan":
+        try:
+            if cfg.mission_file:
+                data = json.loads(Path(cfg.mission_file).read_text())
+                return cls(int(data.get("seed", 0)), dict(data.get("options", {})), dict(data.get("config", {})))
+            return cls(cfg.seed, dict(json.loads(cfg.options)), dict(json.loads(cfg.config)))
+        except (OSError, ValueError, TypeError, AttributeError) as exc:
+            raise ValueError(f"unreadable mission ({cfg.mission_file or 'parameters'}): {exc}") from None
+
+
+class MissionNode(Node):
+    """Publishes the mission and referees it; see the module docstring."""
+
+    def __init__(self, **node_kwargs) -> None:
+        super().__init__("ds_mission", start_parameter_services=False, **node_kwargs)
+        self.cfg = declare_config(self, MissionConfig)
+        try:
+            plan = MissionPlan.from_node_config(self.cfg)
+            env_config = make_config(**plan.config)
+            self.judge = MissionJudge(env_config, plan.seed, plan.options)
+        except (ValueError, TypeError) as exc:
+            raise SystemExit(f"ds_mission: {exc}") from None
+        self.mission = Mission(self.cfg.episode, plan.seed, plan.options, env_config.to_dict(),
+                               self.judge.target, self.judge.target_velocity)
+        self.moving = self.judge.target_velocity != (0.0, 0.0)
+        self.pubs = {name: self.create_publisher(TOPICS[name].msg_type, name, TOPICS[name].qos)
+                     for name in ("/ds/mission", "/ds/target", "/ds/mission_status")}
+        self.verdict: Verdict | None = None
+        self.last: StateSample | None = None
+        self.autopilot = "policy"
+        self.create_subscription(TOPICS["/ds/state_vector"].msg_type, "/ds/state_vector", self._on_state,
+                                 TOPICS["/ds/state_vector"].qos)
+        self.create_subscription(TOPICS["/ds/sim_status"].msg_type, "/ds/sim_status", self._on_sim_status,
+                                 TOPICS["/ds/sim_status"].qos)
+        self.pubs["/ds/mission"].publish(pack_mission(self.mission))
+        self.pubs["/ds/target"].publish(pack_target(0.0, *self.mission.target))
+        tx, ty = self.mission.target
+        self.get_logger().info(
+            f"mission {self.cfg.episode}: seed {plan.seed}, psi_t = {math.degrees(float(self.judge.batch.psi_t[0])):.1f} deg, "
+            f"w_ref = {float(self.judge.batch.wind_params.w_ref[0]):.2f} m/s, target ({tx:.1f}, {ty:.1f}) m"
+            + (f" moving at {self.mission.target_velocity} m/s" if self.moving else "")
+            + (f", observation noise {env_config.obs_noise:g}" if env_config.obs_noise > 0 else ""))
+        self._publish_status("mission published")
+
+    def _on_state(self, msg) -> None:
+        if self.verdict is not None:
+            return
+        try:
+            sample = unpack_state_vector(msg, require_finite=False)
+        except MessageError as exc:
+            self.get_logger().error(str(exc))
+            return
+        self.last = sample
+        verdict = self.judge.judge(sample)
+        decision_step = sample.step % self.judge.k == 0
+        if self.moving and decision_step:
+            self.pubs["/ds/target"].publish(pack_target(sample.time, *self.judge.target_at(sample.time)))
+        if verdict is not None:
+            self._conclude(verdict)
+        elif decision_step and (sample.step // self.judge.k) % self.cfg.status_period == 0:
+            self._publish_status("flying")
+
+    def _on_sim_status(self, msg) -> None:
+        try:
+            status = unpack_status(msg, SIM_STATUS_NAME, ("phase", "autopilot", "reason"))
+        except MessageError as exc:
+            self.get_logger().error(str(exc))
+            return
+        if self.verdict is not None:
+            return
+        if status.values["phase"] == "aborted":
+            t = self.last.time if self.last else 0.0
+            decisions = self.last.step // self.judge.k if self.last else 0
+            self._conclude(Verdict("timeout", status.values["reason"], t, decisions))
+        elif status.values["autopilot"] != self.autopilot:
+            self.autopilot = status.values["autopilot"]
+            self._publish_status(f"autopilot: {self.autopilot} ({status.message})")
+
+    def _conclude(self, verdict: Verdict) -> None:
+        self.verdict = verdict
+        log = self.get_logger().info if verdict.outcome == "success" else self.get_logger().warning
+        log(f"outcome: {verdict.outcome} at t = {verdict.time:.2f} s after {verdict.decisions} decisions"
+            + (f" ({verdict.reason})" if verdict.reason else ""))
+        self._publish_status(verdict.outcome)
+
+    def _publish_status(self, message: str) -> None:
+        outcome = self.verdict.outcome if self.verdict else RUNNING
+        level = _LEVEL[outcome]
+        if outcome == RUNNING and self.autopilot == "failsafe":
+            level = DiagnosticStatus.WARN
+        sample = self.last
+        values = {
+            "outcome": outcome,
+            "episode": self.mission.episode,
+            "time": f"{self.verdict.time if self.verdict else (sample.time if sample else 0.0):.6f}",
+            "decisions": self.verdict.decisions if self.verdict else (sample.step // self.judge.k if sample else 0),
+            "distance": f"{self.judge.distance(sample) if sample else float('nan'):.3f}",
+            "energy_gained": f"{self.judge.energy_gained(sample) if sample else 0.0:.3f}",
+            "altitude": f"{float(sample.state[5]) if sample else float(self.judge.initial_state[5]):.3f}",
+            "autopilot": self.autopilot,
+            "reason": self.verdict.reason if self.verdict else "",
+        }
+        self.pubs["/ds/mission_status"].publish(pack_status(Status(level, MISSION_STATUS_NAME, message, values)))
+
+
+def main(args: list[str] | None = None) -> int:
+    """``ds-mission-node --ros-args -p seed:=3 -p options:='{"psi_t_deg": 90}'``"""
+    return run_node(MissionNode, args)
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,316 @@
+"""Launch the autopilot stack (no ``launch`` package exists here): as separate processes or
+all nodes in one process on one SingleThreadedExecutor, watch the mission, stop it cleanly.
+
+:func:`fly` is what ``scripts/run_stack.py``, the tests and the benchmark call. Every node is
+configured through its typed config (:func:`node_configs`); child processes inherit the
+environment with ``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST`` (set by ``import ds_msgs_py``
+above) and each node sets it again itself.
+"""
+
+from __future__ import annotations
+
+import ds_msgs_py  # noqa: F401  (loopback discovery before rclpy loads)
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any, Callable
+
+import rclpy
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.node import Node
+
+from ds_mission.mission_node import MissionConfig, MissionNode
+from ds_mission.recorder import RecorderConfig, RecorderNode
+from ds_msgs_py.node_tools import config_arguments, config_overrides, spin_until
+from ds_msgs_py.topics import (
+    CORE_ROLES,
+    MISSION,
+    MISSION_STATUS_NAME,
+    OBSERVATION,
+    POLICY,
+    RECORDER,
+    RUNNING,
+    SIM,
+    SIM_STATUS_NAME,
+    TOPICS,
+    Status,
+    unpack_status,
+)
+from ds_policy.observation_node import ObservationConfig, ObservationNode
+from ds_policy.policy_file import PolicyFileError, read_metadata
+from ds_policy.policy_node import PolicyConfig, PolicyNode
+from ds_sim.sim_node import SimConfig, SimulatorNode
+
+MODULES = {SIM: "ds_sim.sim_node", OBSERVATION: "ds_policy.observation_node", POLICY: "ds_policy.policy_node",
+           MISSION: "ds_mission.mission_node", RECORDER: "ds_mission.recorder"}
+NODE_CLASSES: dict[str, Callable[..., Node]] = {
+    SIM: SimulatorNode, OBSERVATION: ObservationNode, POLICY: PolicyNode, MISSION: MissionNode, RECORDER: RecorderNode}
+
+
+@dataclass(frozen=True)
+class StackConfig:
+    """One flight of the stack."""
+
+    policy: str = "default"  # policy file, shipped name, or training checkpoint
+    mode: str = "lockstep"  # lockstep | realtime
+    rtf: float = 1.0  # realtime factor (realtime mode)
+    seed: int = 0
+    options: dict[str, Any] = field(default_factory=dict)  # env reset options (psi_t_deg, w_ref, ...)
+    env: dict[str, Any] = field(default_factory=dict)  # make_config kwargs (moving_target, obs_noise, ...)
+    record: bool = True
+    out: Path = Path("runs/stack")  # run directory: bag/ and logs/
+    in_process: bool = False
+    answer_timeout: float = 5.0  # s wall clock (lockstep: a silent policy ends the flight)
+    failsafe_timeout: float = 0.3  # s simulation time
+    start_timeout: float = 60.0  # s wall clock for every node to come up and match
+    flight_timeout: float = 900.0  # s wall clock for the whole flight (the launcher gives up)
+    threads: int = 1  # torch threads of the policy node
+
+    @property
+    def roles(self) -> tuple[str, ...]:
+        return (*CORE_ROLES, RECORDER) if self.record else CORE_ROLES
+
+    @property
+    def bag_path(self) -> Path:
+        return self.out / "bag"
+
+
+def node_configs(stack: StackConfig) -> dict[str, Any]:
+    """The typed config of every node of ``stack``."""
+    try:
+        observation_set = read_metadata(stack.policy)["observation_set"] if not stack.policy.endswith(".ckpt") else None
+    except PolicyFileError as exc:
+        raise SystemExit(f"cannot fly: {exc}") from None
+    env = {"observation_set": observation_set, **stack.env} if observation_set else dict(stack.env)
+    configs: dict[str, Any] = {
+        SIM: SimConfig(mode=stack.mode, rtf=stack.rtf, failsafe_timeout=stack.failsafe_timeout,
+                       answer_timeout=stack.answer_timeout, start_timeout=stack.start_timeout, roles=stack.roles),
+        OBSERVATION: ObservationConfig(policy=stack.policy, roles=stack.roles),
+        POLICY: PolicyConfig(policy=stack.policy, threads=stack.threads, roles=stack.roles),
+        MISSION: MissionConfig(seed=stack.seed, options=json.dumps(stack.options), config=json.dumps(env)),
+    }
+    if stack.record:
+        configs[RECORDER] = RecorderConfig(out=str(stack.bag_path))
+    return configs
+
+
+@dataclass
+class FlightResult:
+    """What a flight gave: the mission's verdict, timing, the simulator's counters, the bag."""
+
+    outcome: str
+    reason: str
+    time: float  # s simulation time
+    decisions: int
+    distance: float  # m to the target at the end
+    energy_gained: float  # J
+    wall_s: float  # s from the first step to the outcome
+    total_wall_s: float  # s including start-up and shut-down
+    rtf: float  # simulated seconds per wall second while flying
+    bag: Path | None
+    sim: dict[str, str] = field(default_factory=dict)
+    exit_codes: dict[str, int | None] = field(default_factory=dict)
+
+    def summary(self) -> str:
+        lines = [
+            f"outcome       {self.outcome}" + (f" ({self.reason})" if self.reason else ""),
+            f"flight time   {self.time:.2f} s ({self.decisions} decisions)",
+            f"distance      {self.distance:.1f} m to the target",
+            f"energy gained {self.energy_gained:+.1f} J",
+            f"wall time     {self.wall_s:.2f} s flying, {self.total_wall_s:.2f} s in all",
+            f"real-time     {self.rtf:.1f}x",
+        ]
+        if self.sim:
+            lines.append(f"simulator     {self.sim.get('mode')}: deadline misses {self.sim.get('deadline_misses')}, "
+                         f"failsafe engagements {self.sim.get('failsafe_engagements')}, answer latency median "
+                         f"{self.sim.get('answer_ms_median')} ms, p99 {self.sim.get('answer_ms_p99')} ms")
+        lines.append(f"bag           {self.bag if self.bag else '(not recorded)'}")
+        return "\n".join(lines)
+
+    def to_dict(self) -> dict[str, Any]:
+        out = asdict(self)
+        out["bag"] = str(self.bag) if self.bag else None
+        return out
+
+
+class Monitor(Node):
+    """Watches ``/ds/mission_status`` and ``/ds/sim_status`` for progress and the outcome."""
+
+    def __init__(self, progress: Callable[[Status], None] | None) -> None:
+        super().__init__("ds_stack_monitor", start_parameter_services=False)
+        self.mission: Status | None = None
+        self.sim: Status | None = None
+        self.flying_since: float | None = None
+        self.ended_at: float | None = None
+        self.progress = progress
+        self.create_subscription(TOPICS["/ds/mission_status"].msg_type, "/ds/mission_status", self._on_mission,
+                                 TOPICS["/ds/mission_status"].qos)
+        self.create_subscription(TOPICS["/ds/sim_status"].msg_type, "/ds/sim_status", self._on_sim,
+                                 TOPICS["/ds/sim_status"].qos)
+
+    def _on_mission(self, msg) -> None:
+        self.mission = unpack_status(msg, MISSION_STATUS_NAME, ("outcome",))
+        if self.mission.values["outcome"] != RUNNING and self.ended_at is None:
+            self.ended_at = time.monotonic()
+        if self.progress is not None:
+            self.progress(self.mission)
+
+    def _on_sim(self, msg) -> None:
+        self.sim = unpack_status(msg, SIM_STATUS_NAME, ("phase",))
+        if self.sim.values["phase"] != "waiting" and self.flying_since is None:
+            self.flying_since = time.monotonic()
+
+    @property
+    def done(self) -> bool:
+        return self.ended_at is not None
+
+
+def _result(monitor: Monitor, stack: StackConfig, started: float, reason: str = "") -> FlightResult:
+    values = monitor.mission.values if monitor.mission else {}
+    outcome = values.get("outcome", "aborted") if monitor.done else "aborted"
+    wall = (monitor.ended_at or time.monotonic()) - (monitor.flying_since or started)
+    sim_time = float(values.get("time", 0.0))
+    return FlightResult(
+        outcome=outcome, reason=values.get("reason", "") if monitor.done else reason,
+        time=sim_time, decisions=int(values.get("decisions", 0)), distance=float(values.get("distance", "nan")),
+        energy_gained=float(values.get("energy_gained", "nan")), wall_s=wall,
+        total_wall_s=time.monotonic() - started, rtf=sim_time / wall if wall > 0 else float("nan"),
+        bag=stack.bag_path if stack.record else None, sim=dict(monitor.sim.values) if monitor.sim else {},
+    )
+
+
+def _wait_for_sim_counters(executor: SingleThreadedExecutor, monitor: Monitor, seconds: float = 1.0) -> None:
+    """Give the simulator's final status (latency figures) a moment to arrive."""
+    deadline = time.monotonic() + seconds
+    spin_until(executor, lambda: time.monotonic() > deadline or (
+        monitor.sim is not None and monitor.sim.values.get("phase") in ("ended", "aborted")))
+
+
+def fly(stack: StackConfig, progress: Callable[[Status], None] | None = None) -> FlightResult:
+    """Fly one mission with ``stack``; returns when it has an outcome (or gave up) and every
+    node is stopped. The bag (if recording) is finalised when this returns."""
+    configs = node_configs(stack)
+    stack.out.mkdir(parents=True, exist_ok=True)
+    started = time.monotonic()
+    return (_fly_in_process if stack.in_process else _fly_processes)(stack, configs, progress, started)
+
+
+def _fly_in_process(stack: StackConfig, configs: dict[str, Any], progress, started: float) -> FlightResult:
+    rclpy.init()
+    nodes: list[Node] = []
+    try:
+        executor = SingleThreadedExecutor()
+        for role in (RECORDER, MISSION, POLICY, OBSERVATION, SIM):  # recorder first: it hears everything
+            if role in configs:
+                nodes.append(NODE_CLASSES[role](parameter_overrides=config_overrides(configs[role])))
+        monitor = Monitor(progress)
+        nodes.append(monitor)
+        for node in nodes:
+            executor.add_node(node)
+        deadline = started + stack.flight_timeout
+        spin_until(executor, lambda: monitor.done or time.monotonic() > deadline)
+        _wait_for_sim_counters(executor, monitor)
+        result = _result(monitor, stack, started, reason="interrupted or flight_timeout reached")
+        result.sim.update({k: str(v) for k, v in _in_process_latency(nodes).items()})
+        return result
+    finally:
+        for node in reversed(nodes):
+            closer = getattr(node, "close", None)
+            if closer is not None:
+                closer()
+            node.destroy_node()
+        rclpy.try_shutdown()
+
+
+def _in_process_latency(nodes: list[Node]) -> dict[str, float]:
+    for node in nodes:
+        if isinstance(node, SimulatorNode):
+            return node.answer_latency()
+    return {}
+
+
+class ProcessGroup:
+    """The stack's node processes; stops them with SIGINT, then SIGTERM, then SIGKILL."""
+
+    def __init__(self, stack: StackConfig, configs: dict[str, Any]) -> None:
+        self.log_dir = stack.out / "logs"
+        self.log_dir.mkdir(parents=True, exist_ok=True)
+        self.procs: dict[str, subprocess.Popen] = {}
+        env = {**os.environ, "PYTHONUNBUFFERED": "1", "OMP_NUM_THREADS": os.environ.get("OMP_NUM_THREADS", "1")}
+        for role in (RECORDER, MISSION, POLICY, OBSERVATION, SIM):
+            if role in configs:
+                log = (self.log_dir / f"{role}.log").open("w")
+                self.procs[role] = subprocess.Popen(
+                    [sys.executable, "-m", MODULES[role], *config_arguments(configs[role])],
+                    stdout=log, stderr=subprocess.STDOUT, env=env, start_new_session=True)
+                log.close()
+
+    def dead(self) -> dict[str, int]:
+        """Nodes that exited, with their exit codes."""
+        return {role: p.returncode for role, p in self.procs.items() if p.poll() is not None}
+
+    def log_tail(self, role: str, lines: int = 8) -> str:
+        text = (self.log_dir / f"{role}.log").read_text(errors="replace").strip().splitlines()
+        return "\n".join(text[-lines:])
+
+    def stop(self, roles: list[str] | None = None, grace: float = 5.0) -> None:
+        """Stop ``roles`` (all but the recorder first, then the recorder, when None)."""
+        if roles is None:
+            self.stop([r for r in self.procs if r != RECORDER], grace)
+            self.stop([r for r in self.procs if r == RECORDER], 2 * grace)
+            return
+        running = [self.procs[r] for r in roles if self.procs[r].poll() is None]
+        for sig, wait in ((signal.SIGINT, grace), (signal.SIGTERM, grace), (signal.SIGKILL, grace)):
+            for p in running:
+                if p.poll() is None:
+                    p.send_signal(sig)
+            deadline = time.monotonic() + wait
+            while any(p.poll() is None for p in running) and time.monotonic() < deadline:
+                time.sleep(0.02)
+            if all(p.poll() is not None for p in running):
+                return
+
+    def exit_codes(self) -> dict[str, int | None]:
+        return {role: p.poll() for role, p in self.procs.items()}
+
+
+def _fly_processes(stack: StackConfig, configs: dict[str, Any], progress, started: float) -> FlightResult:
+    group = ProcessGroup(stack, configs)
+    reason = "interrupted"
+    rclpy.init()
+    try:
+        monitor = Monitor(progress)
+        executor = SingleThreadedExecutor()
+        executor.add_node(monitor)
+        deadline = started + stack.flight_timeout
+
+        def stop_waiting() -> bool:
+            nonlocal reason
+            if monitor.done:
+                return True
+            dead = {r: c for r, c in group.dead().items() if r != RECORDER or c != 0}
+            if dead and monitor.flying_since is None:
+                reason = "; ".join(f"{r} exited with {c}: {group.log_tail(r, 3)}" for r, c in dead.items())
+                return True
+            if time.monotonic() > deadline:
+                reason = f"no outcome within {stack.flight_timeout:g} s wall clock"
+                return True
+            return False
+
+        spin_until(executor, stop_waiting)
+        _wait_for_sim_counters(executor, monitor)
+        result = _result(monitor, stack, started, reason)
+        executor.remove_node(monitor)
+        monitor.destroy_node()
+    finally:
+        rclpy.try_shutdown()
+        group.stop()
+    result.exit_codes = group.exit_codes()
+    result.total_wall_s = time.monotonic() - started
+    return result

@@ -1,0 +1,52 @@
+"""A stand-in actor for exercising the stack before (or besides) a trained policy.
+
+:func:`export_stand_in` writes a real policy file (TorchScript + metadata of the paper's test
+environment) whose actor is a small fixed-weight MLP: a gentle, deterministic, observation-
+dependent command around a chosen bank angle and lift coefficient. It is not expected to
+reach the target: it flies, so nodes, messages, recording and lockstep equality can be checked.
+"""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import torch
+
+from ds_policy.policy_file import ACTION_MAP, export_policy
+from ds_sim.config import EnvConfig, make_config
+from ds_sim.observations import observation_spec
+
+
+class StandInActor(torch.nn.Module):
+    """a = tanh(atanh(a0) + gain * W2 tanh(W1 obs)), fixed weights from ``seed``."""
+
+    def __init__(self, size: int, centre: tuple[float, float], gain: float, seed: int, hidden: int = 16) -> None:
+        super().__init__()
+        g = torch.Generator().manual_seed(seed)
+        self.hidden = torch.nn.Linear(size, hidden)
+        self.out = torch.nn.Linear(hidden, 2)
+        with torch.no_grad():
+            self.hidden.weight.copy_(torch.randn(hidden, size, generator=g) / math.sqrt(size))
+            self.hidden.bias.zero_()
+            self.out.weight.copy_(gain * torch.randn(2, hidden, generator=g) / math.sqrt(hidden))
+            self.out.bias.copy_(torch.atanh(torch.tensor(centre, dtype=torch.float32)))
+
+    def forward(self, obs: torch.Tensor) -> torch.Tensor:
+        return torch.tanh(self.out(torch.tanh(self.hidden(obs))))
+
+
+def export_stand_in(path: str | Path, bank_deg: float = 0.0, lift_coefficient: float = 0.9, gain: float = 0.05,
+                    seed: int = 0, config: EnvConfig | None = None) -> Path:
+    """Export a :class:`StandInActor` centred on (``bank_deg``, ``lift_coefficient``) to ``path``."""
+    config = config or make_config()
+    spec = observation_spec(config)
+    g = config.glider
+    centre = (bank_deg / g.bank_limit_deg, (lift_coefficient - g.cl_min) / (0.5 * (g.cl_max - g.cl_min)) - 1.0)
+    actor = StandInActor(spec.size, centre, gain, seed)
+    return export_policy(actor, path, {
+        "algorithm": "stand-in", "observation_set": spec.name, "observation": spec.to_dict(),
+        "reward": config.reward, "env_config": config.to_dict(), "action_map": ACTION_MAP,
+        "training": {"note": "fixed-weight stand-in actor for stack tests", "bank_deg": bank_deg,
+                     "lift_coefficient": lift_coefficient, "gain": gain, "seed": seed},
+    })

@@ -1,0 +1,126 @@
+"""What every node of the stack shares: typed configs as ROS parameters, the start gate, and
+the ``main()`` loop (``rclpy.init`` / SingleThreadedExecutor / ``try_shutdown``).
+
+A node's configuration is a frozen dataclass of scalars (float, int, bool, str) and string
+lists; each field is a ROS parameter of the same name, so a node runs alike from the command
+line (``--ros-args -p name:=value``) and inside one process (``parameter_overrides``).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import typing
+from typing import Any, Callable, Iterable, TypeVar
+
+import rclpy
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+
+from ds_msgs_py.topics import TOPICS
+
+C = TypeVar("C")
+
+
+def declare_config(node: Node, cls: type[C]) -> C:
+    """Declare one parameter per field of the dataclass ``cls`` and build it from their values."""
+    hints = typing.get_type_hints(cls)
+    values: dict[str, Any] = {}
+    for f in dataclasses.fields(cls):
+        default = f.default if f.default is not dataclasses.MISSING else f.default_factory()  # type: ignore[misc]
+        if hints[f.name] in (tuple[str, ...], list[str]):
+            param = node.declare_parameter(f.name, list(default) or [""]).value
+            values[f.name] = tuple(v for v in param if v)
+        elif hints[f.name] is float:
+            values[f.name] = float(node.declare_parameter(f.name, float(default)).value)
+        else:
+            values[f.name] = node.declare_parameter(f.name, default).value
+    return cls(**values)
+
+
+def _ros_value(value: Any) -> Any:
+    if isinstance(value, tuple):
+        return list(value) or [""]
+    return value
+
+
+def config_overrides(config: Any) -> list[Parameter]:
+    """``parameter_overrides`` that make :func:`declare_config` rebuild ``config``."""
+    return [Parameter(f.name, value=_ros_value(getattr(config, f.name))) for f in dataclasses.fields(config)]
+
+
+def config_arguments(config: Any) -> list[str]:
+    """``--ros-args -p name:=value ...`` command-line arguments for ``config``."""
+    args = ["--ros-args"]
+    for f in dataclasses.fields(config):
+        value = _ros_value(getattr(config, f.name))
+        if isinstance(value, bool):
+            text = "true" if value else "false"
+        elif isinstance(value, list):
+            text = json.dumps(value)
+        elif isinstance(value, str):
+            text = json.dumps(value)  # quoted: a YAML string even if it looks like a number
+        else:
+            text = repr(value)
+        args += ["-p", f"{f.name}:={text}"]
+    return args
+
+
+class StartGate:
+    """Holds a node's first lockstep output until every role of the stack that subscribes to
+    its topics has matched (a publisher's first messages are lost otherwise)."""
+
+    def __init__(self, publishers: dict[str, Any], roles: Iterable[str]) -> None:
+        roles = tuple(roles)
+        self._needs = {name: (pub, TOPICS[name].required_subscribers(roles)) for name, pub in publishers.items()}
+        self.open = False
+
+    def missing(self) -> list[str]:
+        """Topics still short of subscribers, as ``name (have/need)``."""
+        out = []
+        for name, (pub, need) in self._needs.items():
+            have = pub.get_subscription_count()
+            if have < need:
+                out.append(f"{name} ({have}/{need})")
+        return out
+
+    def check(self) -> bool:
+        """True (and stays true) once everything matched."""
+        if not self.open:
+            self.open = not self.missing()
+        return self.open
+
+
+def spin_until(executor: SingleThreadedExecutor, done: Callable[[], bool], timeout_sec: float = 0.05) -> None:
+    """Spin ``executor`` until ``done()`` or the context shuts down (SIGINT/SIGTERM)."""
+    try:
+        while rclpy.ok() and not done():
+            executor.spin_once(timeout_sec=timeout_sec)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+
+
+def run_node(make_node: Callable[[], Node], args: list[str] | None = None) -> int:
+    """Entry point body: init, build the node, spin it until it is done or shut down, clean up.
+
+    ``rclpy.init`` installs handlers that turn SIGINT and SIGTERM into a context shutdown, so the
+    ``finally`` clauses (the recorder's bag finalisation among them) run on either signal.
+    The node may offer ``finished() -> bool`` (stop spinning) and ``close()`` (release files).
+    """
+    rclpy.init(args=args)
+    try:
+        node = make_node()
+        executor = SingleThreadedExecutor()
+        executor.add_node(node)
+        try:
+            spin_until(executor, getattr(node, "finished", lambda: False))
+        finally:
+            closer = getattr(node, "close", None)
+            if closer is not None:
+                closer()
+            executor.remove_node(node)
+            node.destroy_node()
+    finally:
+        rclpy.try_shutdown()
+    return 0
