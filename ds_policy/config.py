@@ -91,6 +91,7 @@ class TrainConfig:
 
     algorithm: str = "ppo"  # ppo | sac
     total_steps: int = 60_000_000  # environment decision steps
+    stop_at_steps: int = 0  # >0: checkpoint and pause there (resume later with --resume)
     seed: int = 1
     threads: int = 1
     env: EnvSettings = field(default_factory=EnvSettings)

@@ -140,7 +140,7 @@ class SACAgent:
 
 def train_sac(cfg: TrainConfig, run: Any, resume: dict[str, Any] | None) -> Any:
     """The SAC training loop (same run directory, logging and checkpoints as PPO)."""
-    from ds_policy.train import record_endings, training_env_config
+    from ds_policy.train import STOP, pause, record_endings, training_env_config
     from ds_sim.vector_env import DynamicSoaringVectorEnv
 
     c = cfg.sac
@@ -151,7 +151,6 @@ def train_sac(cfg: TrainConfig, run: Any, resume: dict[str, Any] | None) -> Any:
     buffer = ReplayBuffer(c.buffer_size, obs_size)
     rng = np.random.default_rng(cfg.seed)
     if resume is None:
-        torch.manual_seed(cfg.seed)
         obs, _ = env.reset(seed=cfg.seed * 100_000)
         step, updates, debt = 0, 0, 0.0
         next_eval, next_ckpt = cfg.eval_every_steps, cfg.checkpoint_every_steps
@@ -173,53 +172,50 @@ def train_sac(cfg: TrainConfig, run: Any, resume: dict[str, Any] | None) -> Any:
 
     stats: dict[str, float] = {}
     window_start, window_steps = time.time(), 0
-    try:
-        while step < cfg.total_steps:
-            if step < c.warmup_steps:
-                action = rng.uniform(-1.0, 1.0, (env.num_envs, 2)).astype(np.float32)
-            else:
-                action = agent.act(obs)
-            next_obs, reward, terminated, truncated, info = env.step(action)
-            done = terminated | truncated
-            real_next = next_obs.copy()
-            if "_final_obs" in info:
-                real_next[info["_final_obs"]] = info["final_obs"][info["_final_obs"]]
-            buffer.add(obs, action, reward, real_next, done)
-            record_endings(info, run, curriculum)
-            obs = next_obs
-            step += env.num_envs
-            window_steps += env.num_envs
-            if step >= c.warmup_steps:
-                debt += c.updates_per_env_step
-                while debt >= 1.0:
-                    stats = agent.update(buffer.sample(c.batch_size, rng))
-                    updates += 1
-                    debt -= 1.0
-            if curriculum.maybe_widen(step):
-                env.set_psi_t_range(*curriculum.range_deg)
-            eval_sr = float("nan")
-            if step >= next_eval:
-                eval_sr = run.evaluate_and_export(agent.policy(), step)
-                next_eval += cfg.eval_every_steps
-            now = time.time()
-            if now - window_start >= cfg.log_every_seconds or not np.isnan(eval_sr):
-                speed = window_steps / max(now - window_start, 1e-9)
-                recent = np.array(run.recent) if run.recent else np.array([""])
-                run.log({"step": step, "minutes": round(run.elapsed / 60, 3), "steps_per_s": round(speed),
-                         "updates": updates, "train_success": float(np.mean(recent == "success")),
-                         "train_crash": float(np.mean(recent == "crash")),
-                         "train_timeout": float(np.mean(recent == "timeout")),
-                         "psi_t_low": curriculum.low, "psi_t_high": curriculum.high, "eval_success": eval_sr,
-                         **{k: stats.get(k, float("nan")) for k in ("critic_loss", "actor_loss", "alpha", "entropy")}})
-                run.progress(step, speed, curriculum, f"alpha {stats.get('alpha', float('nan')):.3f}", force=True)
-                window_start, window_steps = now, 0
-            if step >= next_ckpt:
-                checkpoint()
-                next_ckpt += cfg.checkpoint_every_steps
-    except KeyboardInterrupt:
-        checkpoint()
-        print(f"stopped at step {step}: checkpoint written to {run.dir / 'last.ckpt'}", flush=True)
-        raise SystemExit(130) from None
+    while step < cfg.total_steps:
+        if STOP.should_stop(cfg, step):
+            pause(run, step, checkpoint)
+        if step < c.warmup_steps:
+            action = rng.uniform(-1.0, 1.0, (env.num_envs, 2)).astype(np.float32)
+        else:
+            action = agent.act(obs)
+        next_obs, reward, terminated, truncated, info = env.step(action)
+        done = terminated | truncated
+        real_next = next_obs.copy()
+        if "_final_obs" in info:
+            real_next[info["_final_obs"]] = info["final_obs"][info["_final_obs"]]
+        buffer.add(obs, action, reward, real_next, done)
+        record_endings(info, run, curriculum)
+        obs = next_obs
+        step += env.num_envs
+        window_steps += env.num_envs
+        if step >= c.warmup_steps:
+            debt += c.updates_per_env_step
+            while debt >= 1.0:
+                stats = agent.update(buffer.sample(c.batch_size, rng))
+                updates += 1
+                debt -= 1.0
+        if curriculum.maybe_widen(step):
+            env.set_psi_t_range(*curriculum.range_deg)
+        eval_sr = float("nan")
+        if step >= next_eval:
+            eval_sr = run.evaluate_and_export(agent.policy(), step)
+            next_eval += cfg.eval_every_steps
+        now = time.time()
+        if now - window_start >= cfg.log_every_seconds or not np.isnan(eval_sr):
+            speed = window_steps / max(now - window_start, 1e-9)
+            recent = np.array(run.recent) if run.recent else np.array([""])
+            run.log({"step": step, "minutes": round(run.elapsed / 60, 3), "steps_per_s": round(speed),
+                     "updates": updates, "train_success": float(np.mean(recent == "success")),
+                     "train_crash": float(np.mean(recent == "crash")),
+                     "train_timeout": float(np.mean(recent == "timeout")),
+                     "psi_t_low": curriculum.low, "psi_t_high": curriculum.high, "eval_success": eval_sr,
+                     **{k: stats.get(k, float("nan")) for k in ("critic_loss", "actor_loss", "alpha", "entropy")}})
+            run.progress(step, speed, curriculum, f"alpha {stats.get('alpha', float('nan')):.3f}", force=True)
+            window_start, window_steps = now, 0
+        if step >= next_ckpt:
+            checkpoint()
+            next_ckpt += cfg.checkpoint_every_steps
     run.evaluate_and_export(agent.policy(), step)
     checkpoint()
     run.export(agent.policy(), run.dir / "final.pt", step, {"selection_success_rate": run.evaluations[-1]["success_rate"]})

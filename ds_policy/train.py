@@ -54,8 +54,37 @@ def test_env_config(settings: EnvSettings) -> EnvConfig:
                        z_min=settings.z_min, max_decisions=settings.max_decisions)
 
 
-class Stop(KeyboardInterrupt):
-    """Raised by the SIGTERM handler to stop training cleanly (handled like Ctrl-C)."""
+class StopRequest:
+    """Set by SIGINT (Ctrl-C) or SIGTERM; the training loop checkpoints at the next iteration
+    boundary and exits, so a checkpoint always holds a consistent state. A second signal
+    stops at once without a checkpoint."""
+
+    def __init__(self) -> None:
+        self.requested = False
+
+    def install(self) -> None:
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            signal.signal(sig, self._handle)
+
+    def _handle(self, signum: int, frame: Any) -> None:
+        if self.requested:
+            raise KeyboardInterrupt
+        self.requested = True
+        print("stop requested: finishing this iteration and writing a checkpoint (again to abort)", flush=True)
+
+    def should_stop(self, cfg: TrainConfig, step: int) -> bool:
+        """True when a signal came or the run reached ``stop_at_steps`` (a planned pause)."""
+        return self.requested or (cfg.stop_at_steps > 0 and step >= cfg.stop_at_steps)
+
+
+STOP = StopRequest()
+
+
+def pause(run: "TrainingRun", step: int, checkpoint: Callable[[], None]) -> None:
+    """Write the checkpoint and leave with exit code 130 (resume with --resume)."""
+    checkpoint()
+    print(f"paused at step {step}: checkpoint written to {run.dir / 'last.ckpt'}; continue with --resume", flush=True)
+    raise SystemExit(130)
 
 
 class TrainingRun:
@@ -179,7 +208,6 @@ def train_ppo(cfg: TrainConfig, run: TrainingRun, resume: dict[str, Any] | None)
     agent = PPOAgent(env.single_observation_space.shape[0], cfg)
     generator = torch.Generator().manual_seed(cfg.seed)
     if resume is None:
-        torch.manual_seed(cfg.seed)
         obs, _ = env.reset(seed=cfg.seed * 100_000)
         step, iteration = 0, 0
         next_eval, next_ckpt = cfg.eval_every_steps, cfg.checkpoint_every_steps
@@ -201,51 +229,48 @@ def train_ppo(cfg: TrainConfig, run: TrainingRun, resume: dict[str, Any] | None)
                              "env_batch": env.batch, "obs": obs, "generator": generator.get_state(),
                              "step": step, "iteration": iteration, "next_eval": next_eval, "next_ckpt": next_ckpt})
 
-    try:
-        while step < cfg.total_steps:
-            t0 = time.time()
-            lr = agent.set_learning_rate(step / cfg.total_steps)
-            buf_obs = torch.zeros((*shape, obs.shape[1]))
-            buf_act = torch.zeros((*shape, 2))
-            buf_logp, buf_val = torch.zeros(shape), torch.zeros(shape)
-            rewards, dones = np.zeros(shape), np.zeros(shape)
-            for t in range(p.rollout_steps):
-                norm, action, logp, value = agent.act(obs)
-                buf_obs[t], buf_act[t], buf_logp[t], buf_val[t] = norm, action, logp, value
-                obs, reward, terminated, truncated, info = env.step(action.clamp(-1.0, 1.0).numpy())
-                done = terminated | truncated
-                rewards[t] = agent.return_scaler(reward, done) if p.normalize_returns else reward
-                dones[t] = done
-                record_endings(info, run, curriculum)
-            advantages, returns = gae(rewards, buf_val.numpy(), dones, agent.value(obs), p.gamma, p.gae_lambda)
-            batch = {"obs": buf_obs.reshape(-1, obs.shape[1]), "actions": buf_act.reshape(-1, 2),
-                     "log_probs": buf_logp.reshape(-1), "advantages": torch.from_numpy(advantages).float().reshape(-1),
-                     "returns": torch.from_numpy(returns).float().reshape(-1)}
-            stats = agent.update(batch, generator)
-            step += per_iter
-            iteration += 1
-            if curriculum.maybe_widen(step):
-                env.set_psi_t_range(*curriculum.range_deg)
-            speed = per_iter / (time.time() - t0)
-            eval_sr = float("nan")
-            if step >= next_eval:
-                eval_sr = run.evaluate_and_export(agent.policy(), step)
-                next_eval += cfg.eval_every_steps
-            recent = np.array(run.recent) if run.recent else np.array([""])
-            run.log({"step": step, "minutes": round(run.elapsed / 60, 3), "steps_per_s": round(speed),
-                     "train_success": float(np.mean(recent == "success")),
-                     "train_crash": float(np.mean(recent == "crash")),
-                     "train_timeout": float(np.mean(recent == "timeout")),
-                     "psi_t_low": curriculum.low, "psi_t_high": curriculum.high,
-                     "eval_success": eval_sr, "lr": lr, **stats})
-            run.progress(step, speed, curriculum, f"std {stats['action_std']:.3f}", force=not np.isnan(eval_sr))
-            if step >= next_ckpt:
-                checkpoint()
-                next_ckpt += cfg.checkpoint_every_steps
-    except KeyboardInterrupt:
-        checkpoint()
-        print(f"stopped at step {step}: checkpoint written to {run.dir / 'last.ckpt'}", flush=True)
-        raise SystemExit(130) from None
+    while step < cfg.total_steps:
+        if STOP.should_stop(cfg, step):
+            pause(run, step, checkpoint)
+        t0 = time.time()
+        lr = agent.set_learning_rate(step / cfg.total_steps)
+        buf_obs = torch.zeros((*shape, obs.shape[1]))
+        buf_act = torch.zeros((*shape, 2))
+        buf_logp, buf_val = torch.zeros(shape), torch.zeros(shape)
+        rewards, dones = np.zeros(shape), np.zeros(shape)
+        for t in range(p.rollout_steps):
+            norm, action, logp, value = agent.act(obs)
+            buf_obs[t], buf_act[t], buf_logp[t], buf_val[t] = norm, action, logp, value
+            obs, reward, terminated, truncated, info = env.step(action.clamp(-1.0, 1.0).numpy())
+            done = terminated | truncated
+            rewards[t] = agent.return_scaler(reward, done) if p.normalize_returns else reward
+            dones[t] = done
+            record_endings(info, run, curriculum)
+        advantages, returns = gae(rewards, buf_val.numpy(), dones, agent.value(obs), p.gamma, p.gae_lambda)
+        batch = {"obs": buf_obs.reshape(-1, obs.shape[1]), "actions": buf_act.reshape(-1, 2),
+                 "log_probs": buf_logp.reshape(-1), "advantages": torch.from_numpy(advantages).float().reshape(-1),
+                 "returns": torch.from_numpy(returns).float().reshape(-1)}
+        stats = agent.update(batch, generator)
+        step += per_iter
+        iteration += 1
+        if curriculum.maybe_widen(step):
+            env.set_psi_t_range(*curriculum.range_deg)
+        speed = per_iter / (time.time() - t0)
+        eval_sr = float("nan")
+        if step >= next_eval:
+            eval_sr = run.evaluate_and_export(agent.policy(), step)
+            next_eval += cfg.eval_every_steps
+        recent = np.array(run.recent) if run.recent else np.array([""])
+        run.log({"step": step, "minutes": round(run.elapsed / 60, 3), "steps_per_s": round(speed),
+                 "train_success": float(np.mean(recent == "success")),
+                 "train_crash": float(np.mean(recent == "crash")),
+                 "train_timeout": float(np.mean(recent == "timeout")),
+                 "psi_t_low": curriculum.low, "psi_t_high": curriculum.high,
+                 "eval_success": eval_sr, "lr": lr, **stats})
+        run.progress(step, speed, curriculum, f"std {stats['action_std']:.3f}", force=not np.isnan(eval_sr))
+        if step >= next_ckpt:
+            checkpoint()
+            next_ckpt += cfg.checkpoint_every_steps
     run.evaluate_and_export(agent.policy(), step)
     checkpoint()
     run.export(agent.policy(), run.dir / "final.pt", step, {"selection_success_rate": run.evaluations[-1]["success_rate"]})
@@ -281,10 +306,11 @@ def main(argv: list[str] | None = None) -> int:
         if source["algorithm"] != config.algorithm:
             raise SystemExit(f"--init-from {args.init_from} is a {source['algorithm']} checkpoint, not {config.algorithm}")
     torch.set_num_threads(config.threads)
+    torch.manual_seed(config.seed)  # before any network is built; a resume restores the saved state
     command = "python -m ds_policy.train " + " ".join(argv if argv is not None else sys.argv[1:])
     run = TrainingRun(config, run_dir, command)
     run.write_config()
-    signal.signal(signal.SIGTERM, lambda *_: (_ for _ in ()).throw(Stop()))
+    STOP.install()
     if args.init_from is not None and resume is None:
         resume = _fresh_from(source, config)
     print(f"training {config.algorithm} ({args.config}) into {run_dir}; {config.total_steps / 1e6:.0f}M steps",

@@ -1,0 +1,205 @@
+"""Training pieces in isolation, a tiny run, exact resume, export round trip, bad files refused."""
+
+import json
+import math
+import zipfile
+
+import numpy as np
+import pytest
+import torch
+
+from ds_policy import PolicyFileError, load_policy
+from ds_policy.config import PROFILES, NetworkConfig, apply_overrides
+from ds_policy.networks import RunningNormalizer, SquashedGaussianActor, squashed_log_prob
+from ds_policy.ppo import ReturnScaler, gae
+from ds_policy.sac import ReplayBuffer, sac_target
+from ds_policy.train import main as train_main
+
+torch.set_num_threads(1)
+
+
+def test_gae_on_hand_made_arrays():
+    rewards = np.array([[1.0], [1.0], [1.0]])
+    values = np.array([[0.5], [0.5], [0.5]])
+    dones = np.array([[0.0], [1.0], [0.0]])
+    last = np.array([2.0])
+    gamma, lam = 0.9, 0.8
+    adv, ret = gae(rewards, values, dones, last, gamma, lam)
+    d2 = 1.0 + gamma * 2.0 - 0.5  # t=2 bootstraps from last value
+    d1 = 1.0 - 0.5  # t=1 ends an episode: no bootstrap
+    d0 = 1.0 + gamma * 0.5 - 0.5
+    expected = np.array([[d0 + gamma * lam * d1], [d1], [d2]])
+    np.testing.assert_allclose(adv, expected)
+    np.testing.assert_allclose(ret, expected + values)
+
+
+def test_gae_with_lambda_one_is_the_discounted_return():
+    rewards = np.ones((4, 1))
+    adv, ret = gae(rewards, np.zeros((4, 1)), np.zeros((4, 1)), np.zeros(1), 0.5, 1.0)
+    np.testing.assert_allclose(ret[:, 0], [1 + 0.5 + 0.25 + 0.125, 1 + 0.5 + 0.25, 1.5, 1.0])
+
+
+def test_sac_target_with_known_numbers():
+    target = sac_target(torch.tensor([1.0, 2.0]), torch.tensor([0.0, 1.0]), torch.tensor([3.0, 5.0]),
+                        torch.tensor([4.0, 1.0]), torch.tensor([-1.0, 0.5]), 0.2, 0.99)
+    assert target[0].item() == pytest.approx(1.0 + 0.99 * (3.0 + 0.2))
+    assert target[1].item() == pytest.approx(2.0)
+
+
+def test_squashed_gaussian_log_prob_matches_a_numerical_density():
+    mean, log_std = torch.tensor([[0.3, -0.5]]), torch.tensor([[-0.2, 0.1]])
+    pre = torch.tensor([[0.4, -1.1]])
+    analytic = squashed_log_prob(pre, mean, log_std).item()
+    # density of a = tanh(u): p_a(a) = p_u(atanh a) / (1 - a^2), per dimension, by change of variables
+    a = torch.tanh(pre).double()
+    u = torch.atanh(a)
+    std = log_std.double().exp()
+    p_u = torch.exp(-0.5 * ((u - mean.double()) / std) ** 2) / (std * math.sqrt(2 * math.pi))
+    numeric = torch.log(p_u / (1 - a**2)).sum().item()
+    assert analytic == pytest.approx(numeric, rel=1e-5)
+    # and the density integrates to one over the action box (1-D check with a fine grid)
+    grid = torch.linspace(-0.999999, 0.999999, 400001, dtype=torch.float64)
+    pre_grid = torch.atanh(grid)[:, None]
+    density = squashed_log_prob(pre_grid, mean[:, :1].double(), log_std[:, :1].double()).exp()
+    assert torch.trapezoid(density, grid).item() == pytest.approx(1.0, abs=1e-3)
+
+
+def test_actor_samples_stay_in_the_action_box():
+    actor = SquashedGaussianActor(8, NetworkConfig(actor_hidden=(16,)))
+    action, log_prob = actor.sample(torch.randn(64, 8) * 5)
+    assert action.abs().max() <= 1.0 and torch.isfinite(log_prob).all()
+
+
+def test_running_normalizer_matches_numpy_moments():
+    norm = RunningNormalizer(3)
+    data = np.random.default_rng(0).normal([1.0, -2.0, 5.0], [0.5, 2.0, 3.0], (3000, 3))
+    for chunk in np.split(data, 6):
+        norm.update(torch.from_numpy(chunk))
+    np.testing.assert_allclose(norm.mean.numpy(), data.mean(0), rtol=1e-6)
+    np.testing.assert_allclose(norm.var.numpy(), data.var(0), rtol=1e-3)
+
+
+def test_return_scaler_and_replay_buffer_shapes():
+    scaler = ReturnScaler(4, 0.99)
+    out = scaler(np.ones(4), np.array([False, True, False, False]))
+    assert out.shape == (4,) and scaler.returns[1] == 0.0
+    buffer = ReplayBuffer(10, 3)
+    for _ in range(4):
+        buffer.add(np.ones((3, 3)), np.zeros((3, 2)), np.ones(3), np.ones((3, 3)), np.zeros(3))
+    assert buffer.size == 10 and buffer.position == 2
+    batch = buffer.sample(5, np.random.default_rng(0))
+    assert batch["obs"].shape == (5, 3)
+
+
+def test_overrides_are_typed_and_checked():
+    cfg = apply_overrides(PROFILES["tiny"], ["ppo.learning_rate=1e-4", "network.actor_hidden=(8,8)", "seed=3"])
+    assert cfg.ppo.learning_rate == 1e-4 and cfg.network.actor_hidden == (8, 8) and cfg.seed == 3
+    with pytest.raises(ValueError, match="unknown setting"):
+        apply_overrides(cfg, ["ppo.learning_rat=1"])
+    with pytest.raises(ValueError, match="name=value"):
+        apply_overrides(cfg, ["ppo.learning_rate"])
+
+
+def _run(tmp_path, name, *overrides, resume=False, algorithm_profile="tiny"):
+    argv = ["--config", algorithm_profile, "--run-dir", str(tmp_path / name), "log_every_seconds=1000", *overrides]
+    if resume:
+        argv.append("--resume")
+    try:
+        return train_main(argv)
+    except SystemExit as stop:
+        return stop.code
+
+
+@pytest.mark.parametrize("algorithm", ["ppo", "sac"])
+def test_resume_continues_exactly(tmp_path, algorithm):
+    overrides = [f"algorithm={algorithm}", "total_steps=8192", "eval_every_steps=100000000",
+                 "checkpoint_every_steps=100000000", "sac.warmup_steps=1024"]
+    assert _run(tmp_path, "whole", *overrides) == 0
+    assert _run(tmp_path, "split", *overrides, "stop_at_steps=4096") == 130
+    assert _run(tmp_path, "split", "stop_at_steps=0", resume=True) == 0
+    whole = torch.load(tmp_path / "whole" / "last.ckpt", weights_only=False)
+    split = torch.load(tmp_path / "split" / "last.ckpt", weights_only=False)
+    assert whole["step"] == split["step"]
+    for key, value in whole["agent"]["actor"].items():
+        torch.testing.assert_close(value, split["agent"]["actor"][key], rtol=0, atol=0)
+
+
+def test_tiny_ppo_run_learns_to_stay_airborne(tmp_path):
+    """On an easy pinned task (strong wind, crosswind target), a few seconds of PPO must beat the
+    untrained network's flight time by a clear margin."""
+    from ds_policy.quick_eval import fly_once
+    from ds_sim.config import make_config
+
+    assert _run(tmp_path, "tiny", "total_steps=61440", "env.weak_wind_fraction=0", "env.psi_t_edge_fraction=0",
+                "eval_every_steps=20480") == 0
+    cfg = make_config(w_ref_range=(16.0, 16.0), psi_t_range_deg=(90.0, 90.0))
+    first = torch.load(tmp_path / "tiny" / "last.ckpt", weights_only=False)
+    trained = load_policy(tmp_path / "tiny" / "final.pt")
+    def zero_policy(obs):  # what an untrained PPO actor does: near-zero mean actions
+        return np.zeros((obs.shape[0], 2), np.float32)
+
+    after = fly_once(trained, cfg, 64, seed=5)["decisions"].mean()
+    before = fly_once(zero_policy, cfg, 64, seed=5)["decisions"].mean()
+    assert first["step"] >= 61440
+    assert after > 1.5 * before, (before, after)
+
+
+def test_export_round_trip_equals_eager_model(tmp_path):
+    assert _run(tmp_path, "tiny", "total_steps=4096", "eval_every_steps=4096") == 0
+    policy = load_policy(tmp_path / "tiny" / "final.pt")
+    meta = policy.metadata
+    assert meta["observation_set"] == "E1" and meta["algorithm"] == "ppo"
+    assert meta["observation"]["features"][0] == "dx_e" and len(meta["observation"]["scales"]) == 8
+    assert meta["training"]["steps"] >= 4096 and "git_commit" in meta and meta["env_config"]["z_min"] == 0.5
+    from ds_policy.networks import DeterministicPolicy, GaussianActor
+    from ds_policy.train import load_checkpoint
+
+    ckpt = load_checkpoint(tmp_path / "tiny" / "last.ckpt")
+    cfg = PROFILES["tiny"]
+    norm, actor = RunningNormalizer(8), GaussianActor(8, cfg.network)
+    norm.load_state_dict(ckpt["agent"]["normalizer"])
+    actor.load_state_dict(ckpt["agent"]["actor"])
+    eager = DeterministicPolicy(norm, actor).eval()
+    obs = np.random.default_rng(0).normal(0, 1, (32, 8)).astype(np.float32)
+    with torch.no_grad():
+        expected = eager(torch.from_numpy(obs)).numpy()
+    np.testing.assert_allclose(policy(obs), expected, rtol=1e-5, atol=1e-7)  # TorchScript vs eager: float rounding
+    assert policy(obs[0]).shape == (2,)
+    with pytest.raises(ValueError, match="expects observations"):
+        policy(np.zeros((2, 5), np.float32))
+
+
+def test_bad_policy_files_are_refused(tmp_path):
+    missing = tmp_path / "nope.pt"
+    with pytest.raises(PolicyFileError, match="does not exist"):
+        load_policy(missing)
+    garbage = tmp_path / "garbage.pt"
+    garbage.write_bytes(b"not a zip at all")
+    with pytest.raises(PolicyFileError, match="not a TorchScript policy file"):
+        load_policy(garbage)
+    plain = tmp_path / "plain.pt"
+    torch.jit.save(torch.jit.script(torch.nn.Linear(8, 2)), str(plain))
+    with pytest.raises(PolicyFileError, match="without metadata.json"):
+        load_policy(plain)
+    assert _run(tmp_path, "tiny", "total_steps=2048", "eval_every_steps=2048") == 0
+    good = (tmp_path / "tiny" / "final.pt").read_bytes()
+    truncated = tmp_path / "truncated.pt"
+    truncated.write_bytes(good[: len(good) // 2])
+    with pytest.raises(PolicyFileError):
+        load_policy(truncated)
+    wrong_meta = tmp_path / "wrong_meta.pt"
+    with zipfile.ZipFile(tmp_path / "tiny" / "final.pt") as src, zipfile.ZipFile(wrong_meta, "w") as dst:
+        for item in src.infolist():
+            data = src.read(item.filename)
+            if item.filename.endswith("extra/metadata.json"):
+                meta = json.loads(data)
+                meta["format_version"] = 99
+                data = json.dumps(meta).encode()
+            dst.writestr(item, data)
+    with pytest.raises(PolicyFileError, match="format version"):
+        load_policy(wrong_meta)
+    with pytest.raises(PolicyFileError, match="no shipped policy"):
+        load_policy("no_such_policy")
+    policy = load_policy(tmp_path / "tiny" / "final.pt")
+    with pytest.raises(PolicyFileError, match="trained on E1"):
+        policy.check_matches("G1", 9)
