@@ -27,6 +27,7 @@ from ds_mission.evaluation import Evaluation
 from ds_mission.phases import transition_index
 from ds_mission.statistics import Map2D, binned_mean_2d
 from ds_sim.config import GliderParams
+from ds_sim.dynamics import Kinematics
 from ds_sim.observations import raw_features
 from ds_sim.wind import WindSample
 
@@ -49,7 +50,8 @@ def control_samples(evaluation: Evaluation, settings: PhaseSettings = PhaseSetti
         state = np.stack([f[s] for s in ("u", "theta", "psi", "x", "y", "z")])[:, chosen]
         zeros = np.zeros(state.shape[1])
         wind = WindSample(f["wind_x"][chosen], f["wind_y"][chosen], zeros, zeros)
-        part = raw_features(state, wind, f["target_x"][chosen], f["target_y"][chosen], names)
+        part = raw_features(state, Kinematics.of(state, wind), wind, f["target_x"][chosen], f["target_y"][chosen],
+                            names)
         part["bank_deg"] = np.degrees(f["bank"][chosen])
         part["lift_coefficient"] = f["lift_coefficient"][chosen]
         phase = np.zeros(f["time"].size, dtype=np.int8)

@@ -39,7 +39,7 @@ DIVERGING = {"bank_deg", "z_star_rel", "de_ds", "de_tg", "dek_ds", "dek_tg", "de
 def _save(fig: plt.Figure, path: str | Path) -> Path:
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=90, bbox_inches="tight")
+    fig.savefig(path, dpi=90)
     plt.close(fig)
     return path
 
@@ -51,6 +51,7 @@ def _label(name: str) -> str:
 def _draw_map(ax: plt.Axes, m: Map2D, title: str, vmin: float | None = None, vmax: float | None = None,
               cmap: str = "viridis", contour: float | None = None) -> None:
     value = np.ma.masked_invalid(m.value)
+    ax.set_facecolor("0.85")  # grey: too few samples
     if title in DIVERGING or cmap == "RdBu_r":
         finite = np.abs(m.value[np.isfinite(m.value)])
         bound = float(finite.max()) if finite.size and finite.max() > 0 else 1.0
@@ -70,7 +71,7 @@ def _draw_map(ax: plt.Axes, m: Map2D, title: str, vmin: float | None = None, vma
 
 def outcome_bins_figure(by_bin: dict[str, dict[str, BinnedRates]], path: str | Path) -> Path:
     """Success, crash and timeout rate with Wilson 95 % bars, one panel per binned variable."""
-    fig, axes = plt.subplots(1, len(by_bin), figsize=(5 * len(by_bin), 3.6), squeeze=False)
+    fig, axes = plt.subplots(1, len(by_bin), figsize=(5 * len(by_bin), 3.6), squeeze=False, layout="constrained")
     for ax, (name, rates) in zip(axes[0], by_bin.items()):
         for outcome, colour in (("success", "tab:green"), ("crash", "tab:red"), ("timeout", "tab:orange")):
             r = rates[outcome]
@@ -88,7 +89,7 @@ def outcome_bins_figure(by_bin: dict[str, dict[str, BinnedRates]], path: str | P
 
 def outcome_maps_figure(maps: dict[str, dict[str, Map2D]], path: str | Path, contour: float = 0.9) -> Path:
     """Rows: one plane each; columns: success (with the SR contour), crash, timeout rate."""
-    fig, axes = plt.subplots(len(maps), 3, figsize=(13, 3.6 * len(maps)), squeeze=False)
+    fig, axes = plt.subplots(len(maps), 3, figsize=(13, 3.6 * len(maps)), squeeze=False, layout="constrained")
     for row, plane in zip(axes, maps.values()):
         for ax, outcome in zip(row, ("success", "crash", "timeout")):
             _draw_map(ax, plane[outcome], f"{outcome} rate", 0.0, 1.0, "viridis" if outcome == "success" else "magma",
@@ -100,7 +101,7 @@ def phase_maps_figure(maps: dict[str, Map2D], path: str | Path) -> Path:
     """SiR, t*, u(t*), z(t*) - z0, then per phase Delta e, Delta e_k, Delta e_p, mean v_net."""
     names = ["sir", "t_star", "u_star", "z_star_rel", "de_ds", "dek_ds", "dep_ds", "vnet_ds",
              "de_tg", "dek_tg", "dep_tg", "vnet_tg"]
-    fig, axes = plt.subplots(3, 4, figsize=(17, 10.5))
+    fig, axes = plt.subplots(3, 4, figsize=(17, 10.5), layout="constrained")
     for ax, name in zip(axes.flat, names):
         _draw_map(ax, maps[name], name, *((0.0, 1.0) if name == "sir" else (None, None)))
     return _save(fig, path)
@@ -108,7 +109,7 @@ def phase_maps_figure(maps: dict[str, Map2D], path: str | Path) -> Path:
 
 def time_series_figure(example: dict[str, Any] | None, path: str | Path) -> Path:
     """One flight (paper Fig. 2 A-D): u, v_net, z; e, e_k, e_p; theta, psi; C_L, phi; t* grey."""
-    fig, axes = plt.subplots(4, 1, figsize=(8, 10), sharex=True)
+    fig, axes = plt.subplots(4, 1, figsize=(8, 10), sharex=True, layout="constrained")
     if example is None:
         axes[0].text(0.5, 0.5, "no successful flight", ha="center", transform=axes[0].transAxes)
         return _save(fig, path)
@@ -144,7 +145,7 @@ def control_law_figure(maps: dict[str, dict[str, Map2D]], samples: dict[str, np.
                        path: str | Path) -> Path:
     """Rows: (dx_e, dy_e), (u_x_e, u_z), (w_x_e, w_y_e). Columns 1-2: one flight's samples of
     this phase coloured by phi and C_L; columns 3-4: the occupancy-filtered mean phi and C_L."""
-    fig, axes = plt.subplots(3, 4, figsize=(18, 12))
+    fig, axes = plt.subplots(3, 4, figsize=(18, 12), layout="constrained")
     episode = None
     if samples is not None and samples["episode"].size:
         episode = samples["episode"][np.flatnonzero(samples["phase"] == phase)[:1]]
@@ -181,7 +182,7 @@ def _circle(ax: plt.Axes, radius: float, label: str) -> None:
 
 def sweep_grid_figure(grids: dict[str, SweepGrid], path: str | Path, outcome: str = "success") -> Path:
     """One categorical heatmap of ``outcome`` rate (%) per grid, values written in the cells."""
-    fig, axes = plt.subplots(1, len(grids), figsize=(5.2 * len(grids), 4.2), squeeze=False)
+    fig, axes = plt.subplots(1, len(grids), figsize=(5.2 * len(grids), 4.2), squeeze=False, layout="constrained")
     for ax, (title, grid) in zip(axes[0], grids.items()):
         rate = 100 * np.asarray(grid.rate[outcome], dtype=float)
         im = ax.imshow(np.ma.masked_invalid(rate), origin="lower", aspect="auto", vmin=0, vmax=100,
@@ -200,7 +201,7 @@ def sweep_grid_figure(grids: dict[str, SweepGrid], path: str | Path, outcome: st
 
 def rate_curve_figure(curve: dict[str, Any], path: str | Path) -> Path:
     """Success, crash and timeout rate against one swept value, Wilson bars on success."""
-    fig, ax = plt.subplots(figsize=(5.5, 3.8))
+    fig, ax = plt.subplots(figsize=(5.5, 3.8), layout="constrained")
     x = np.asarray(curve["x_values"], dtype=float)
     sr = np.asarray(curve["success_rate"], dtype=float)
     err = np.nan_to_num([sr - np.asarray(curve["ci_low"]), np.asarray(curve["ci_high"]) - sr])
@@ -218,7 +219,7 @@ def rate_curve_figure(curve: dict[str, Any], path: str | Path) -> Path:
 def envelope_figure(envelope: dict[str, Any], path: str | Path) -> Path:
     """Polar ground-speed envelope (mean, 10-90 % band) against heading relative to the wind,
     mirrored onto the full circle; 0 deg = downwind, pointing up."""
-    fig = plt.figure(figsize=(5.5, 5.5))
+    fig = plt.figure(figsize=(5.5, 5.5), layout="constrained")
     ax = fig.add_subplot(projection="polar")
     ax.set_theta_zero_location("N")
     mid = np.radians(centres(envelope["heading_edges_deg"]))
@@ -237,7 +238,7 @@ def envelope_figure(envelope: dict[str, Any], path: str | Path) -> Path:
 
 def eta_epsilon_figure(density: dict[str, Any], path: str | Path) -> Path:
     """Log-scaled joint density of (eta, epsilon) with contours."""
-    fig, ax = plt.subplots(figsize=(5.5, 4.5))
+    fig, ax = plt.subplots(figsize=(5.5, 4.5), layout="constrained")
     if density["samples"] >= 2:
         d = np.asarray(density["density"], dtype=float)
         logd = np.ma.masked_invalid(np.log10(np.where(d > 0, d, np.nan)))

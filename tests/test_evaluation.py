@@ -1,0 +1,160 @@
+"""Monte Carlo runner, Wilson intervals, binning, reproducibility, policy checks and the CLI."""
+
+from __future__ import annotations
+
+import json
+from dataclasses import fields
+
+import numpy as np
+import pytest
+import torch
+from scipy.stats import binomtest
+
+from ds_mission.baseline import SteerToTarget, baseline_policy
+from ds_mission.evaluate import main
+from ds_mission.evaluation import (Episodes, PolicyHandle, evaluate, evaluation_config, outcome_maps,
+                                   outcome_summary, outcomes_by_bin, resolve_policy)
+from ds_mission.parallel import Cell, run_cells
+from ds_mission.statistics import bin_index, binned_mean_2d, binned_rates, mean_std, wilson_interval
+from ds_policy import export_policy
+from ds_sim.config import make_config
+from ds_sim.observations import observation_spec
+
+torch.set_num_threads(1)
+STEER = baseline_policy()
+
+
+@pytest.mark.parametrize("k, n, low, high", [(0, 10, 0.0, 0.2775), (5, 10, 0.2366, 0.7634), (10, 10, 0.7225, 1.0),
+                                             (973, 1000, 0.9610, 0.9814), (1, 3, 0.0615, 0.7923)])
+def test_wilson_known_values(k, n, low, high):
+    lo, hi = wilson_interval(k, n)
+    assert float(lo) == pytest.approx(low, abs=1e-4) and float(hi) == pytest.approx(high, abs=1e-4)
+    ref = binomtest(k, n).proportion_ci(confidence_level=0.95, method="wilson")
+    assert float(lo) == pytest.approx(ref.low, abs=1e-9) and float(hi) == pytest.approx(ref.high, abs=1e-9)
+
+
+def test_wilson_vectorised_and_empty():
+    lo, hi = wilson_interval(np.array([0, 3]), np.array([0, 4]))
+    assert np.isnan(lo[0]) and np.isnan(hi[0]) and 0 < lo[1] < 0.75 < hi[1] < 1
+
+
+def test_bins_half_open_last_closed():
+    edges = (0.0, 20.0, 40.0, 60.0)
+    assert bin_index([0.0, 19.999, 20.0, 59.0, 60.0, -1e-9, 60.1], edges).tolist() == [0, 0, 1, 2, 2, -1, -1]
+    rates = binned_rates(np.array([5.0, 25.0, 30.0, 60.0, 99.0]), np.array([1, 0, 1, 1, 1], bool), edges)
+    assert rates.trials.tolist() == [1, 2, 1] and rates.count.tolist() == [1, 1, 1]
+    assert rates.rate.tolist() == [1.0, 0.5, 1.0]
+
+
+def test_map_layout_and_occupancy():
+    x = np.array([10.0, 10.0, 10.0, 170.0, 100.0])
+    y = np.array([7.0, 7.0, 19.0, 19.0, 13.0])
+    v = np.array([1.0, 0.0, 1.0, 1.0, np.nan])
+    m = binned_mean_2d(x, y, v, (0.0, 90.0, 180.0), (6.0, 13.0, 20.0), min_count=1, names=("psi_t_deg", "w_ref"))
+    assert m.value.shape == (2, 2)  # (y bins, x bins)
+    assert m.value[0, 0] == 0.5 and m.value[1, 0] == 1.0 and m.value[1, 1] == 1.0
+    assert np.isnan(m.value[0, 1])  # the NaN sample (13 m/s falls in the upper bin) is left out
+    assert m.count.tolist() == [[2, 0], [1, 1]]
+    strict = binned_mean_2d(x, y, v, (0.0, 90.0, 180.0), (6.0, 13.0, 20.0), min_count=2)
+    assert np.isfinite(strict.value).sum() == 1
+
+
+def test_mean_std():
+    assert mean_std([0.95, 0.97]) == pytest.approx({"mean": 0.96, "std": np.std([0.95, 0.97], ddof=1), "n": 2})
+    assert mean_std([0.5])["std"] == 0.0
+
+
+def _same(a: Episodes, b: Episodes) -> bool:
+    return all(np.array_equal(getattr(a, f.name), getattr(b, f.name)) for f in fields(Episodes))
+
+
+def test_small_evaluation_reproducible_for_its_seed():
+    config = make_config()
+    a = evaluate(STEER, config, 24, seed=7, batch_size=12, record=True)
+    b = evaluate(STEER, config, 24, seed=7, batch_size=12, record=True)
+    c = evaluate(STEER, config, 24, seed=8, batch_size=12)
+    assert _same(a.episodes, b.episodes)
+    assert all(np.array_equal(a.trajectories.data[k], b.trajectories.data[k], equal_nan=True) for k in a.trajectories.data)
+    assert not np.array_equal(a.episodes.psi_t_deg, c.episodes.psi_t_deg)
+    assert a.episodes.seed.tolist() == list(range(7, 31))
+    cells = run_cells(STEER, [Cell("same", config, 24, 7)], batch_size=12)
+    assert _same(cells[0].episodes, a.episodes)  # the cell runner chunks the same way
+
+
+def test_trajectories_and_summaries_are_consistent():
+    config = make_config(target_distance=80.0)  # short flights: some reach the target
+    ev = evaluate(STEER, config, 30, seed=0, record=True)
+    ep = ev.episodes
+    assert set(ep.outcome) <= {"success", "crash", "timeout"} and (ep.outcome != "").all()
+    lengths = np.diff(ev.trajectories.offsets)
+    assert lengths.tolist() == (ep.decisions + 1).tolist()
+    for i in range(len(ep)):
+        f = ev.flight(i)
+        assert np.isnan(f["bank"][-1]) and np.isfinite(f["bank"][:-1]).all()
+        assert f["time"][0] == 0 and f["time"][-1] == pytest.approx(ep.duration[i], rel=1e-5)
+        assert f["distance"][-1] == pytest.approx(ep.final_distance[i], rel=1e-4)
+        if ep.outcome[i] == "success":
+            assert ep.final_distance[i] <= config.target_radius + 1e-6
+        if ep.outcome[i] == "crash" and ep.crash_reason[i] == "altitude below z_min":
+            assert f["z"][-1] < config.z_min
+    summary = outcome_summary(ep)
+    assert sum(summary[o]["count"] for o in ("success", "crash", "timeout")) == 30
+    assert 0 < summary["success"]["count"] < 30
+    bins = outcomes_by_bin(ep, "psi_t_deg", (0.0, 90.0, 180.0))
+    assert bins["success"].trials.sum() == 30
+    maps = outcome_maps(ep, "psi_t_deg", "w_ref", (0.0, 90.0, 180.0), (6.0, 13.0, 20.0))
+    total = sum(np.nan_to_num(maps[o].value) * maps[o].count for o in ("success", "crash", "timeout"))
+    assert total.sum() == pytest.approx(30)
+
+
+def test_reset_options_pin_every_slot():
+    config = make_config()
+    ev = evaluate(STEER, config, 6, seed=0, reset_options={"target_distance": 300.0})
+    assert np.allclose(ev.episodes.target_distance, 300.0)
+
+
+def _export(path, scales=None):
+    config = make_config()
+    observation = observation_spec(config).to_dict()
+    if scales is not None:
+        observation["scales"] = scales
+    meta = {"algorithm": "hand-written", "observation_set": "E1", "observation": observation, "reward": "rwd1",
+            "env_config": config.to_dict()}
+    return export_policy(SteerToTarget(), path, meta)
+
+
+def test_policy_file_matches_callable_and_scaling_is_checked(tmp_path):
+    handle = resolve_policy(str(_export(tmp_path / "steer.pt")))
+    config = evaluation_config(handle)
+    a = evaluate(handle, config, 8, seed=1)
+    b = evaluate(STEER, config, 8, seed=1)
+    assert _same(a.episodes, b.episodes)
+    bad = resolve_policy(str(_export(tmp_path / "bad.pt", scales=[1.0] * 8)))
+    with pytest.raises(ValueError, match="scaled by"):
+        evaluation_config(bad)
+    assert isinstance(resolve_policy(STEER), PolicyHandle) and resolve_policy(STEER).metadata is None
+
+
+def test_ray_workers_give_the_same_results(tmp_path):
+    path = str(_export(tmp_path / "steer.pt"))
+    cells = [Cell(f"cell {s}", make_config(), 12, s, key=(s,)) for s in (0, 100)]
+    local = run_cells(path, cells, workers=1, batch_size=6)
+    remote = run_cells(path, cells, workers=2, batch_size=6)
+    assert all(_same(a.episodes, b.episodes) for a, b in zip(local, remote))
+    assert [r.cell.key for r in remote] == [(0,), (100,)]
+
+
+def test_cli_test_suite_writes_report(tmp_path, capsys):
+    path = str(_export(tmp_path / "steer.pt"))
+    out = tmp_path / "report"
+    assert main(["--policy", path, path, "--suite", "test", "--out", str(out), "--episodes", "16"]) == 0
+    data = json.loads((out / "report.json").read_text())
+    test = data["suites"]["test"]
+    assert test["episodes_per_policy"] == 16 and test["success_rate"]["n"] == 2
+    assert test["success_rate"]["std"] == 0.0  # the same deterministic policy twice
+    direct = outcome_summary(evaluate(STEER, evaluation_config(resolve_policy(path)), 16, seed=0).episodes)
+    assert test["policies"][0]["success"]["count"] == direct["success"]["count"]
+    md = (out / "report.md").read_text()
+    assert "97.3 %" in md and "test_outcomes_by_bin.png" in md
+    assert (out / "test_outcomes_by_bin.png").stat().st_size > 0
+    assert "[test]" in capsys.readouterr().out  # progress lines

@@ -1,0 +1,112 @@
+"""Every figure function runs on a tiny evaluation and writes a non-empty PNG; every suite runs
+end to end on tiny settings and the report quotes the paper."""
+
+from __future__ import annotations
+
+import json
+from dataclasses import replace
+
+import numpy as np
+import pytest
+import torch
+
+from ds_mission import figures
+from ds_mission.baseline import baseline_policy
+from ds_mission.config import ControlSettings, EvaluationSettings, GeneralizationSettings, MapSettings, PhaseSettings
+from ds_mission.control_law import control_maps, control_samples
+from ds_mission.evaluation import evaluate, outcome_maps, outcomes_by_bin, resolve_policy
+from ds_mission.generalization import (envelope, envelope_samples, eta_epsilon_density, eta_epsilon_samples,
+                                       keyed_grid, psi_t_grid, rate_curve)
+from ds_mission.parallel import Cell, run_cells
+from ds_mission.phases import example_flight, phase_maps, phase_table
+from ds_mission.report import write_report
+from ds_mission.suites import SUITE_FUNCTIONS, SuiteRun
+from ds_sim.config import WindModulation, make_config
+
+torch.set_num_threads(1)
+STEER = baseline_policy()
+# A short task (target 120 m away) so that the steering baseline succeeds in some flights;
+# the phase rule is loosened (band 0.5 delta, hold 0.3 t_c) so that short flights have a t*.
+CONFIG = make_config(target_distance=120.0)
+PHASES = PhaseSettings(band_over_delta=0.5, hold_over_tc=0.3)
+
+
+@pytest.fixture(scope="module")
+def tiny():
+    ev = evaluate(STEER, CONFIG, 60, seed=0, record=True)
+    assert ev.episodes.is_("success").sum() >= 3
+    return ev
+
+
+def _png(path):
+    assert path.exists() and path.stat().st_size > 1000
+    assert path.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+def test_outcome_figures(tiny, tmp_path):
+    ep = tiny.episodes
+    m = MapSettings(min_count=1)
+    _png(figures.outcome_bins_figure({"psi_t_deg": outcomes_by_bin(ep, "psi_t_deg", m.psi_t_edges_deg),
+                                      "w_ref": outcomes_by_bin(ep, "w_ref", m.w_ref_edges)}, tmp_path / "a.png"))
+    planes = {"psi|w": outcome_maps(ep, "psi_t_deg", "w_ref", m.psi_t_edges_deg, m.w_ref_edges),
+              "w|d": outcome_maps(ep, "w_ref", "delta", m.w_ref_edges, m.delta_edges)}
+    _png(figures.outcome_maps_figure(planes, tmp_path / "b.png"))
+
+
+def test_phase_figures(tiny, tmp_path):
+    table = phase_table(tiny, PHASES)
+    assert np.isfinite(table["t_star"]).any()
+    _png(figures.phase_maps_figure(phase_maps(table, MapSettings(min_count=1)), tmp_path / "c.png"))
+    example = example_flight(tiny, PHASES)
+    assert example is not None and np.isfinite(example["t_star"])
+    _png(figures.time_series_figure(example, tmp_path / "d.png"))
+    _png(figures.time_series_figure(None, tmp_path / "d0.png"))
+
+
+def test_control_law_figure(tiny, tmp_path):
+    samples = control_samples(tiny, PHASES)
+    assert (samples["phase"] == 0).any() and (samples["phase"] == 1).any()
+    settings = ControlSettings(bins=8, min_samples=2)
+    maps = control_maps(samples, settings)
+    assert np.isfinite(maps["DS"]["w_x_e|w_y_e"]["bank_deg"].value).any()
+    for code, phase in enumerate(("DS", "TG")):
+        _png(figures.control_law_figure(maps[phase], samples, code, CONFIG.glider, 3.0, (5.0, 10.0),
+                                        tmp_path / f"e{phase}.png"))
+
+
+def test_generalization_figures(tiny, tmp_path):
+    cells = [Cell(f"l={l} M={m}", make_config(CONFIG, wind="modulated", wind_modulation=WindModulation("w_ref", m, l)),
+                  4, 0, key=(l, m)) for l in (21.35, 128.0) for m in (0.0, 1.0)]
+    grid = keyed_grid(run_cells(STEER, cells), "length", "intensity")
+    assert grid.trials.tolist() == [[4, 4], [4, 4]]
+    lines = run_cells(STEER, [Cell(f"d={d}", CONFIG, 8, 0, key=(d,), reducer=envelope_samples,
+                                   reset_options={"target_distance": d}) for d in (100.0, 140.0)])
+    by_psi = psi_t_grid(lines, "target_distance", MapSettings())
+    assert by_psi.trials.sum() == 16
+    _png(figures.sweep_grid_figure({"w_ref": grid, "targets": by_psi}, tmp_path / "f.png"))
+    _png(figures.sweep_grid_figure({"targets": by_psi}, tmp_path / "f2.png", outcome="timeout"))
+    _png(figures.rate_curve_figure(rate_curve(lines, "target_distance"), tmp_path / "g.png"))
+    _png(figures.envelope_figure(envelope(lines, 6), tmp_path / "h.png"))
+    samples = eta_epsilon_samples(tiny, window_over_tc=0.5)
+    assert samples["eta"].size >= 2 and np.all(np.abs(samples["epsilon"]) <= 1.0 + 1e-6)
+    lines[0].reduced = samples
+    _png(figures.eta_epsilon_figure(eta_epsilon_density(lines[0], 10), tmp_path / "i.png"))
+
+
+def test_every_suite_runs_and_report_quotes_paper(tmp_path):
+    g = GeneralizationSettings(episodes_per_cell=3, episodes_per_line=6, lengths=(21.35, 512.0), intensities=(0.0, 1.0),
+                               target_distances=(300.0, 800.0), moving_speeds=(0.0, 16.0), moving_headings_deg=(-90.0, 90.0),
+                               noise_levels=(0.0, 0.1), wind_directions_deg=(0.0, 90.0), envelope_w_refs=(10.0,))
+    settings = replace(EvaluationSettings().with_episodes(12), generalization=g, batch_size=6)
+    run = SuiteRun([resolve_policy(STEER)], settings, tmp_path, progress=lambda message: None)
+    results = {name: fn(run) for name, fn in SUITE_FUNCTIONS.items()}
+    json_path, md_path = write_report(tmp_path, results, {"policy": "steer", "command": "test", "seed": 0,
+                                                          "git_commit": "x", "wall_time_s": 1.0})
+    data = json.loads(json_path.read_text())
+    assert set(data["suites"]) == set(SUITE_FUNCTIONS)
+    md = md_path.read_text()
+    for claim in ("97.3 %", "> 96 %", "87 m", "sigma = 0.1"):
+        assert claim in md
+    for numbers in results.values():
+        for name in numbers["figures"]:
+            _png(tmp_path / name)
