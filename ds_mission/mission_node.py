@@ -30,10 +30,11 @@ from diagnostic_msgs.msg import DiagnosticStatus
 from rclpy.node import Node
 
 from ds_mission.judge import MissionJudge, Verdict
-from ds_msgs_py.node_tools import declare_config, run_node
+from ds_msgs_py.node_tools import declare_config, publisher, run_node, subscription
 from ds_msgs_py.topics import (
     MISSION_STATUS_NAME,
     RUNNING,
+    SIM_STATUS_KEYS,
     SIM_STATUS_NAME,
     TOPICS,
     MessageError,
@@ -98,15 +99,14 @@ class MissionNode(Node):
         self.mission = Mission(self.cfg.episode, plan.seed, plan.options, env_config.to_dict(),
                                self.judge.target, self.judge.target_velocity)
         self.moving = self.judge.target_velocity != (0.0, 0.0)
-        self.pubs = {name: self.create_publisher(TOPICS[name].msg_type, name, TOPICS[name].qos)
+        self.pubs = {name: publisher(self, name)
                      for name in ("/ds/mission", "/ds/target", "/ds/mission_status")}
         self.verdict: Verdict | None = None
-        self.last: StateSample | None = None
+        b = self.judge.batch
+        self.last = StateSample(self.judge.initial_state, float(b.bank[0]), float(b.lift_coefficient[0]), 0.0, 0)
         self.autopilot = "policy"
-        self.create_subscription(TOPICS["/ds/state_vector"].msg_type, "/ds/state_vector", self._on_state,
-                                 TOPICS["/ds/state_vector"].qos)
-        self.create_subscription(TOPICS["/ds/sim_status"].msg_type, "/ds/sim_status", self._on_sim_status,
-                                 TOPICS["/ds/sim_status"].qos)
+        subscription(self, "/ds/state_vector", self._on_state)
+        subscription(self, "/ds/sim_status", self._on_sim_status)
         self.pubs["/ds/mission"].publish(pack_mission(self.mission))
         self.pubs["/ds/target"].publish(pack_target(0.0, *self.mission.target))
         tx, ty = self.mission.target
@@ -137,16 +137,14 @@ class MissionNode(Node):
 
     def _on_sim_status(self, msg) -> None:
         try:
-            status = unpack_status(msg, SIM_STATUS_NAME, ("phase", "autopilot", "reason"))
+            status = unpack_status(msg, SIM_STATUS_NAME, SIM_STATUS_KEYS)
         except MessageError as exc:
             self.get_logger().error(str(exc))
             return
         if self.verdict is not None:
             return
         if status.values["phase"] == "aborted":
-            t = self.last.time if self.last else 0.0
-            decisions = self.last.step // self.judge.k if self.last else 0
-            self._conclude(Verdict("timeout", status.values["reason"], t, decisions))
+            self._conclude(Verdict("timeout", status.values["reason"], self.last.time, self.last.step // self.judge.k))
         elif status.values["autopilot"] != self.autopilot:
             self.autopilot = status.values["autopilot"]
             self._publish_status(f"autopilot: {self.autopilot} ({status.message})")
@@ -167,11 +165,11 @@ class MissionNode(Node):
         values = {
             "outcome": outcome,
             "episode": self.mission.episode,
-            "time": f"{self.verdict.time if self.verdict else (sample.time if sample else 0.0):.6f}",
-            "decisions": self.verdict.decisions if self.verdict else (sample.step // self.judge.k if sample else 0),
-            "distance": f"{self.judge.distance(sample) if sample else float('nan'):.3f}",
-            "energy_gained": f"{self.judge.energy_gained(sample) if sample else 0.0:.3f}",
-            "altitude": f"{float(sample.state[5]) if sample else float(self.judge.initial_state[5]):.3f}",
+            "time": f"{self.verdict.time if self.verdict else sample.time:.6f}",
+            "decisions": self.verdict.decisions if self.verdict else sample.step // self.judge.k,
+            "distance": f"{self.judge.distance(sample):.3f}",
+            "energy_gained": f"{self.judge.energy_gained(sample):.3f}",
+            "altitude": f"{float(sample.state[5]):.3f}",
             "autopilot": self.autopilot,
             "reason": self.verdict.reason if self.verdict else "",
         }

@@ -22,7 +22,7 @@ from pathlib import Path
 from rclpy.node import Node
 
 from ds_mission.bag import DEFAULT_CHUNK_BYTES, BagWriter
-from ds_msgs_py.node_tools import declare_config, run_node
+from ds_msgs_py.node_tools import declare_config, publisher, run_node, subscription
 from ds_msgs_py.topics import TOPICS
 
 
@@ -56,7 +56,7 @@ class RecorderNode(Node):
         except Exception as exc:  # rosbags raises WriterError for an existing path, OSError for others
             raise SystemExit(f"ds_recorder: cannot create the bag {self.path}: {exc}") from None
         for name in names:
-            self.create_subscription(TOPICS[name].msg_type, name, self._writer_for(name), TOPICS[name].qos, raw=True)
+            subscription(self, name, self._writer_for(name), raw=True)
         self.create_timer(self.cfg.flush_period, self._flush)
         self.get_logger().info(f"recording {len(names)} topics to {self.path}")
 

@@ -27,16 +27,18 @@ from rclpy.node import Node
 
 from ds_mission.mission_node import MissionConfig, MissionNode
 from ds_mission.recorder import RecorderConfig, RecorderNode
-from ds_msgs_py.node_tools import config_arguments, config_overrides, spin_until
+from ds_msgs_py.node_tools import config_arguments, config_overrides, spin_until, subscription
 from ds_msgs_py.topics import (
     CORE_ROLES,
     MISSION,
+    MISSION_STATUS_KEYS,
     MISSION_STATUS_NAME,
     OBSERVATION,
     POLICY,
     RECORDER,
     RUNNING,
     SIM,
+    SIM_STATUS_KEYS,
     SIM_STATUS_NAME,
     TOPICS,
     Status,
@@ -149,20 +151,18 @@ class Monitor(Node):
         self.flying_since: float | None = None
         self.ended_at: float | None = None
         self.progress = progress
-        self.create_subscription(TOPICS["/ds/mission_status"].msg_type, "/ds/mission_status", self._on_mission,
-                                 TOPICS["/ds/mission_status"].qos)
-        self.create_subscription(TOPICS["/ds/sim_status"].msg_type, "/ds/sim_status", self._on_sim,
-                                 TOPICS["/ds/sim_status"].qos)
+        subscription(self, "/ds/mission_status", self._on_mission)
+        subscription(self, "/ds/sim_status", self._on_sim)
 
     def _on_mission(self, msg) -> None:
-        self.mission = unpack_status(msg, MISSION_STATUS_NAME, ("outcome",))
+        self.mission = unpack_status(msg, MISSION_STATUS_NAME, MISSION_STATUS_KEYS)
         if self.mission.values["outcome"] != RUNNING and self.ended_at is None:
             self.ended_at = time.monotonic()
         if self.progress is not None:
             self.progress(self.mission)
 
     def _on_sim(self, msg) -> None:
-        self.sim = unpack_status(msg, SIM_STATUS_NAME, ("phase",))
+        self.sim = unpack_status(msg, SIM_STATUS_NAME, SIM_STATUS_KEYS)
         if self.sim.values["phase"] != "waiting" and self.flying_since is None:
             self.flying_since = time.monotonic()
 

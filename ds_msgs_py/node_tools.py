@@ -15,8 +15,11 @@ from typing import Any, Callable, Iterable, TypeVar
 
 import rclpy
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.event_handler import PublisherEventCallbacks, SubscriptionEventCallbacks
 from rclpy.node import Node
 from rclpy.parameter import Parameter
+from rclpy.publisher import Publisher
+from rclpy.subscription import Subscription
 
 from ds_msgs_py.topics import TOPICS
 
@@ -65,6 +68,25 @@ def config_arguments(config: Any) -> list[str]:
             text = repr(value)
         args += ["-p", f"{f.name}:={text}"]
     return args
+
+
+def publisher(node: Node, name: str) -> Publisher:
+    """A publisher on the stack topic ``name`` with the topic's type and QoS.
+
+    Without rclpy's default QoS-event handlers: every endpoint of the stack takes its QoS from
+    :data:`TOPICS`, and each handler is one more entity the executor rebuilds its wait set with
+    on every wake-up (about a third of the in-process cost per message).
+    """
+    spec = TOPICS[name]
+    return node.create_publisher(spec.msg_type, name, spec.qos,
+                                 event_callbacks=PublisherEventCallbacks(use_default_callbacks=False))
+
+
+def subscription(node: Node, name: str, callback: Callable[[Any], None], raw: bool = False) -> Subscription:
+    """A subscription to the stack topic ``name`` (``raw``: the callback gets CDR bytes)."""
+    spec = TOPICS[name]
+    return node.create_subscription(spec.msg_type, name, callback, spec.qos, raw=raw,
+                                    event_callbacks=SubscriptionEventCallbacks(use_default_callbacks=False))
 
 
 class StartGate:

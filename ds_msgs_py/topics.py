@@ -491,7 +491,8 @@ def unpack_status(msg: DiagnosticStatus, name: str | None = None, required: tupl
 MISSION_STATUS_NAME = "ds_mission"
 SIM_STATUS_NAME = "ds_sim"
 POLICY_STATUS_NAME = "ds_policy"
-MISSION_STATUS_KEYS = ("outcome", "episode", "time", "decisions", "distance", "energy_gained", "autopilot", "reason")
+MISSION_STATUS_KEYS = ("outcome", "episode", "time", "decisions", "distance", "energy_gained", "altitude",
+                       "autopilot", "reason")
 SIM_STATUS_KEYS = ("phase", "mode", "autopilot", "decisions", "deadline_misses", "rejected_actions",
-                   "failsafe_engagements", "reason")
+                   "failsafe_engagements", "reason", "outcome", "time", "answer_ms_median", "answer_ms_p99")
 RUNNING = "running"

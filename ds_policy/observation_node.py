@@ -22,7 +22,7 @@ from dataclasses import dataclass
 import numpy as np
 from rclpy.node import Node
 
-from ds_msgs_py.node_tools import StartGate, declare_config, run_node
+from ds_msgs_py.node_tools import StartGate, declare_config, publisher, run_node, subscription
 from ds_msgs_py.topics import (
     CORE_ROLES,
     TOPICS,
@@ -98,15 +98,14 @@ class ObservationNode(Node):
         except PolicyFileError as exc:
             raise SystemExit(f"ds_observation: {exc}") from None
         self.get_logger().info(f"observation {self.spec.name} ({self.spec.size} inputs) from {path}")
-        self.pub = self.create_publisher(TOPICS["/ds/observation"].msg_type, "/ds/observation",
-                                         TOPICS["/ds/observation"].qos)
+        self.pub = publisher(self, "/ds/observation")
         self.gate = StartGate({"/ds/observation": self.pub}, self.cfg.roles)
         self.builder: ObservationBuilder | None = None
         self.readings: dict[int, dict[str, object]] = {}
         self.unsent: list[Observation] = []
         for name, handler in (("/ds/state_vector", self._on_state), ("/ds/wind", self._on_wind),
                               ("/ds/wind_gradient", self._on_gradient), ("/ds/mission", self._on_mission)):
-            self.create_subscription(TOPICS[name].msg_type, name, handler, TOPICS[name].qos)
+            subscription(self, name, handler)
         self.create_timer(0.01, self._flush)
 
     def _on_mission(self, msg) -> None:

@@ -29,7 +29,7 @@ from diagnostic_msgs.msg import DiagnosticStatus
 from rcl_interfaces.msg import SetParametersResult
 from rclpy.node import Node
 
-from ds_msgs_py.node_tools import StartGate, declare_config, run_node
+from ds_msgs_py.node_tools import StartGate, declare_config, publisher, run_node, subscription
 from ds_msgs_py.topics import (
     CORE_ROLES,
     POLICY_STATUS_NAME,
@@ -115,12 +115,11 @@ class PolicyNode(Node):
         self.nonfinite = 0
         self.last_refusal = ""
         self.latencies: list[float] = []  # inference seconds
-        self.pubs = {name: self.create_publisher(TOPICS[name].msg_type, name, TOPICS[name].qos)
+        self.pubs = {name: publisher(self, name)
                      for name in ("/ds/action", "/ds/policy_latency", "/ds/policy_status")}
         self.gate = StartGate({"/ds/action": self.pubs["/ds/action"]}, self.cfg.roles)
         self.unanswered: list[tuple] = []  # answers held until the action publisher matched
-        self.create_subscription(TOPICS["/ds/observation"].msg_type, "/ds/observation", self._on_observation,
-                                 TOPICS["/ds/observation"].qos)
+        subscription(self, "/ds/observation", self._on_observation)
         self.add_on_set_parameters_callback(self._on_set_parameters)
         self.create_timer(0.01, self._flush)
         self.get_logger().info(f"flying {self.policy.path} ({self.policy.observation_set}, "

@@ -34,7 +34,7 @@ import numpy as np
 from diagnostic_msgs.msg import DiagnosticStatus
 from rclpy.node import Node
 
-from ds_msgs_py.node_tools import StartGate, declare_config, run_node
+from ds_msgs_py.node_tools import StartGate, declare_config, publisher, run_node, subscription
 from ds_msgs_py.topics import (
     CORE_ROLES,
     POLICY,
@@ -87,14 +87,12 @@ class SimulatorNode(Node):
         super().__init__("ds_sim", start_parameter_services=False, **node_kwargs)
         self.cfg = declare_config(self, SimConfig)
         self.cfg.validate()
-        self.pubs = {name: self.create_publisher(TOPICS[name].msg_type, name, TOPICS[name].qos)
+        self.pubs = {name: publisher(self, name)
                      for name in ("/clock", "/ds/state", "/ds/state_vector", "/ds/wind", "/ds/wind_gradient",
                                   "/ds/sim_status")}
         self.gate = StartGate({n: p for n, p in self.pubs.items() if n != "/ds/sim_status"}, self.cfg.roles)
-        self.create_subscription(TOPICS["/ds/mission"].msg_type, "/ds/mission", self._on_mission,
-                                 TOPICS["/ds/mission"].qos)
-        self.action_sub = self.create_subscription(TOPICS["/ds/action"].msg_type, "/ds/action", self._on_action,
-                                                   TOPICS["/ds/action"].qos)
+        subscription(self, "/ds/mission", self._on_mission)
+        self.action_sub = subscription(self, "/ds/action", self._on_action)
         self.batch: SoaringBatch | None = None
         self.phase = WAITING
         self.reason = ""

@@ -1,0 +1,58 @@
+#!/usr/bin/env python3
+"""Publish a recorded flight back onto the ROS graph, /clock included.
+
+    python scripts/replay.py runs/stack/<run>/bag              # original timing
+    python scripts/replay.py BAG --rate 4                      # four times faster
+    python scripts/replay.py BAG --fast --topics /ds/state /clock
+
+A bag cut short (a recording killed with SIGKILL) plays up to the cut. ``--fast`` publishes as
+fast as possible: subscribers with short queues may drop messages; use ``--rate`` to be faithful.
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+
+import ds_msgs_py  # noqa: F401  (loopback discovery before rclpy loads)
+import rclpy
+from rclpy.executors import SingleThreadedExecutor
+
+from ds_mission.bag import is_finalized, read_bag
+from ds_mission.replay import BagPlayer
+from ds_msgs_py.node_tools import spin_until
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("bag", help="rosbag2 directory (or its .mcap file)")
+    timing = p.add_mutually_exclusive_group()
+    timing.add_argument("--rate", type=float, default=1.0, help="playback speed factor (1 = original timing)")
+    timing.add_argument("--fast", action="store_true", help="as fast as possible")
+    p.add_argument("--topics", nargs="*", help="only these topics")
+    p.add_argument("--wait-for-subscribers", type=int, default=0, metavar="N",
+                   help="start once every topic has N subscribers")
+    args = p.parse_args(argv)
+    records = list(read_bag(args.bag, args.topics))
+    if not records:
+        print(f"replay: {args.bag} holds no messages" + (f" on {args.topics}" if args.topics else ""))
+        return 1
+    span = (records[-1].log_time_ns - records[0].log_time_ns) * 1e-9
+    print(f"replaying {len(records)} messages ({span:.2f} s recorded{', cut short' if not is_finalized(args.bag) else ''}) "
+          f"{'as fast as possible' if args.fast else f'at rate {args.rate:g}'}", flush=True)
+    rclpy.init()
+    try:
+        player = BagPlayer(records, None if args.fast else args.rate, args.wait_for_subscribers)
+        executor = SingleThreadedExecutor()
+        executor.add_node(player)
+        started = time.monotonic()
+        spin_until(executor, player.finished, timeout_sec=0.001)
+        print(f"published {player.index} messages in {time.monotonic() - started:.2f} s")
+        player.destroy_node()
+    finally:
+        rclpy.try_shutdown()
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

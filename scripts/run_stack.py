@@ -1,0 +1,122 @@
+#!/usr/bin/env python3
+"""Fly one mission with the ROS 2 autopilot stack and print a summary.
+
+    python scripts/run_stack.py                      # shipped policy, lockstep, separate processes, recorded
+    python scripts/run_stack.py --policy runs/e1/best.pt --psi-t 90 --w-ref 12 --seed 4
+    python scripts/run_stack.py --mode realtime --rtf 2 --no-record
+    python scripts/run_stack.py --in-process         # all nodes in one process, one executor
+
+Exits 0 when the mission succeeds, 1 on a crash or timeout, 2 when the stack cannot fly
+(bad policy file, a node that does not start). Ctrl-C stops every node and leaves a valid bag.
+Node logs go to OUT/logs/, the bag to OUT/bag/ (OUT defaults to runs/stack/<date-time>).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from pathlib import Path
+
+import ds_msgs_py  # noqa: F401  (loopback discovery before rclpy loads)
+from ds_mission.stack import StackConfig, fly
+from ds_msgs_py.topics import Status
+from ds_policy.policy_file import POLICY_DIR, PolicyFileError, resolve_policy_path
+
+
+def parse_args(argv: list[str] | None) -> argparse.Namespace:
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--policy", default="default", help="policy file, shipped name or training checkpoint (.ckpt)")
+    p.add_argument("--mode", choices=("lockstep", "realtime"), default="lockstep")
+    p.add_argument("--rtf", type=float, default=1.0, help="real-time factor in realtime mode")
+    p.add_argument("--in-process", action="store_true", help="all nodes in one process on one executor")
+    p.add_argument("--no-record", action="store_true", help="do not record a bag")
+    p.add_argument("--out", type=Path, help="run directory (bag/ and logs/); default runs/stack/<date-time>")
+    m = p.add_argument_group("mission (anything not given is drawn from the seed, as the env draws it)")
+    m.add_argument("--seed", type=int, default=0)
+    m.add_argument("--psi-t", type=float, help="target direction relative to the wind, deg (0 = downwind)")
+    m.add_argument("--w-ref", type=float, help="wind above the shear layer, m/s")
+    m.add_argument("--delta", type=float, help="shear-layer thickness, m")
+    m.add_argument("--z0", type=float, help="shear-layer centre height, m")
+    m.add_argument("--distance", type=float, help="target distance, m")
+    m.add_argument("--moving-target", action="store_true", help="the paper's moving target")
+    m.add_argument("--noise", type=float, default=0.0, help="observation noise std (normalised observation)")
+    m.add_argument("--options", type=json.loads, default={}, help="further env reset options as JSON")
+    m.add_argument("--max-decisions", type=int, help="timeout N (default the env's 2000)")
+    t = p.add_argument_group("timing and faults")
+    t.add_argument("--answer-timeout", type=float, default=5.0, help="lockstep: s wall clock to wait for an action")
+    t.add_argument("--failsafe-timeout", type=float, default=0.3, help="s sim time without action -> fallback law")
+    t.add_argument("--flight-timeout", type=float, default=900.0, help="s wall clock for the whole flight")
+    p.add_argument("--json", action="store_true", help="print the result as JSON after the summary")
+    p.add_argument("--quiet", action="store_true", help="no progress lines")
+    return p.parse_args(argv)
+
+
+def stack_config(args: argparse.Namespace) -> StackConfig:
+    options = dict(args.options)
+    for key, value in (("psi_t_deg", args.psi_t), ("w_ref", args.w_ref), ("delta", args.delta), ("z0", args.z0),
+                       ("target_distance", args.distance)):
+        if value is not None:
+            options[key] = value
+    env: dict = {}
+    if args.moving_target:
+        env["moving_target"] = {}
+    if args.noise:
+        env["obs_noise"] = args.noise
+    if args.max_decisions:
+        env["max_decisions"] = args.max_decisions
+    out = args.out or Path("runs/stack") / time.strftime("%Y%m%d_%H%M%S")
+    return StackConfig(policy=args.policy, mode=args.mode, rtf=args.rtf, seed=args.seed, options=options, env=env,
+                       record=not args.no_record, out=out, in_process=args.in_process,
+                       answer_timeout=args.answer_timeout, failsafe_timeout=args.failsafe_timeout,
+                       flight_timeout=args.flight_timeout)
+
+
+class Progress:
+    """One line per wall-clock second from the mission status."""
+
+    def __init__(self) -> None:
+        self.last = 0.0
+
+    def __call__(self, status: Status) -> None:
+        now = time.monotonic()
+        if now - self.last < 1.0 and status.values.get("outcome") == "running":
+            return
+        self.last = now
+        v = status.values
+        print(f"  t = {float(v['time']):7.2f} s  decision {v['decisions']:>5}  distance {float(v['distance']):7.1f} m"
+              f"  z {float(v.get('altitude', 'nan')):6.2f} m  autopilot {v['autopilot']:8}  {status.message}",
+              flush=True)
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = parse_args(argv)
+    try:
+        resolve_policy_path(args.policy)
+    except PolicyFileError as exc:
+        if args.policy == "default":
+            print(f"run_stack: the shipped policy {POLICY_DIR / 'default.pt'} does not exist yet (no trained "
+                  "policy has been shipped); fly another one with --policy PATH", file=sys.stderr)
+        else:
+            print(f"run_stack: {exc}", file=sys.stderr)
+        return 2
+    stack = stack_config(args)
+    print(f"flying {args.policy} ({stack.mode}{f' x{stack.rtf:g}' if stack.mode == 'realtime' else ''}, "
+          f"{'one process' if stack.in_process else 'separate processes'}, "
+          f"{'recording to ' + str(stack.bag_path) if stack.record else 'not recording'})", flush=True)
+    try:
+        result = fly(stack, None if args.quiet else Progress())
+    except SystemExit as exc:
+        print(f"run_stack: {exc}", file=sys.stderr)
+        return 2
+    print(result.summary())
+    if args.json:
+        print(json.dumps(result.to_dict()))
+    if result.outcome == "aborted":
+        return 2
+    return 0 if result.outcome == "success" else 1
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,100 @@
+"""Shared pieces of the ROS stack tests: reference env flights, bag contents, subprocess runs."""
+
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+import ds_msgs_py  # noqa: F401  (loopback discovery before anything loads rclpy)
+from ds_mission.bag import read_bag
+from ds_msgs_py.topics import STATE_LABELS
+from ds_policy.policy_file import load_policy
+from ds_sim.config import make_config
+from ds_sim.env import DynamicSoaringEnv
+
+REPO = Path(__file__).resolve().parents[1]
+SHIPPED = REPO / "ds_policy" / "policies" / "default.pt"
+
+
+@dataclass
+class EnvFlight:
+    """A Gymnasium env flight: per-decision observations, actions, states and the outcome."""
+
+    observations: np.ndarray  # (D + 1, n) float32, the first from reset
+    actions: np.ndarray  # (D, 2) float32 as the policy gave them
+    states: np.ndarray  # (D, 6) after each decision
+    outcome: str
+    crash_reason: str
+    decisions: int
+
+
+def env_flight(policy_path: str | Path, seed: int, options: dict[str, Any] | None = None,
+               **config: Any) -> EnvFlight:
+    """Fly ``policy_path`` in ``DynamicSoaring-v0`` for the episode of ``seed`` and ``options``."""
+    policy = load_policy(policy_path)
+    env = DynamicSoaringEnv(make_config(observation_set=policy.observation_set, **config))
+    obs, _ = env.reset(seed=seed, options=options)
+    observations, actions, states = [obs], [], []
+    while True:
+        action = policy(obs[None])[0]
+        obs, _, terminated, truncated, info = env.step(action)
+        observations.append(obs)
+        actions.append(action)
+        states.append([info["state"][k] for k in ("u", "theta", "psi", "x", "y", "z")])
+        if terminated or truncated:
+            break
+    return EnvFlight(np.array(observations), np.array(actions), np.array(states), info["outcome"],
+                     info["crash_reason"], len(actions))
+
+
+@dataclass
+class BagFlight:
+    """The recorded flight: per-topic message counts and the arrays the tests compare."""
+
+    counts: dict[str, int]
+    state_vector: np.ndarray  # (steps + 1, 10) u,theta,psi,x,y,z,phi,CL,t,step
+    observations: np.ndarray  # (decisions, n)
+    actions: np.ndarray  # (decisions, 2) phi, C_L
+    mission_status: list[dict[str, str]]
+    sim_status: list[dict[str, str]]
+    policy_status: list[dict[str, str]]
+
+
+def bag_flight(path: str | Path) -> BagFlight:
+    counts: dict[str, int] = {}
+    rows: dict[str, list[Any]] = {k: [] for k in ("sv", "obs", "act", "ms", "ss", "ps")}
+    for record in read_bag(path):
+        counts[record.topic] = counts.get(record.topic, 0) + 1
+        msg = record.decode()
+        if record.topic == "/ds/state_vector":
+            assert msg.layout.dim[0].label == ",".join(STATE_LABELS)
+            rows["sv"].append(np.asarray(msg.data))
+        elif record.topic == "/ds/observation":
+            rows["obs"].append(np.asarray(msg.position))
+        elif record.topic == "/ds/action":
+            rows["act"].append([msg.vector.x, msg.vector.y])
+        elif record.topic in ("/ds/mission_status", "/ds/sim_status", "/ds/policy_status"):
+            key = {"/ds/mission_status": "ms", "/ds/sim_status": "ss", "/ds/policy_status": "ps"}[record.topic]
+            rows[key].append({kv.key: kv.value for kv in msg.values})
+    return BagFlight(counts, np.array(rows["sv"]), np.array(rows["obs"]), np.array(rows["act"]),
+                     rows["ms"], rows["ss"], rows["ps"])
+
+
+def run_script(args: list[str], timeout: float, env: dict[str, str] | None = None) -> subprocess.CompletedProcess:
+    """Run ``python args...`` in its own session; on timeout kill the whole group and fail."""
+    proc = subprocess.Popen([sys.executable, *args], cwd=REPO, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
+                            text=True, env=env or os.environ.copy(), start_new_session=True)
+    try:
+        out, _ = proc.communicate(timeout=timeout)
+    except subprocess.TimeoutExpired:
+        os.killpg(proc.pid, signal.SIGKILL)
+        out, _ = proc.communicate()
+        raise AssertionError(f"{args} did not finish within {timeout} s:\n{out[-4000:]}") from None
+    return subprocess.CompletedProcess(args, proc.returncode, out, "")
