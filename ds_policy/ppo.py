@@ -117,7 +117,7 @@ class PPOAgent:
                 stats["entropy"].append(entropy.item())
                 stats["clip_frac"].append(((ratio - 1).abs() > c.clip_coef).float().mean().item())
         out = {k: float(np.mean(v)) for k, v in stats.items()}
-        out["action_std"] = float(self.actor.log_std.clamp(min=self.actor.log_std_min).exp().mean())
+        out["action_std"] = float(self.actor.log_std.detach().clamp(min=self.actor.log_std_min).exp().mean())
         return out
 
     def policy(self) -> DeterministicPolicy:

@@ -1,0 +1,125 @@
+"""Training throughput per algorithm and profile on this machine.
+
+    OMP_NUM_THREADS=1 python benchmarks/train_throughput.py [--profiles ppo sac paper] [--threads 1]
+    python benchmarks/train_throughput.py --log runs/ppo/log.csv     # minutes to 50/90/95 % SR
+
+For PPO: environment decision steps/s while collecting a rollout, gradient updates/s (one update
+= one minibatch step of actor and critic) and the resulting end-to-end steps/s of an iteration.
+For SAC: gradient updates/s at the profile's batch size and the end-to-end steps/s implied by the
+profile's update ratio. ``--log`` reads a training log (``log.csv``) and prints when the
+deterministic selection SR first reached 50 %, 90 % and 95 %.
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import math
+import time
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from ds_policy.config import PROFILES, TrainConfig
+from ds_policy.ppo import PPOAgent
+from ds_policy.sac import ReplayBuffer, SACAgent
+from ds_policy.train import training_env_config
+from ds_sim.vector_env import DynamicSoaringVectorEnv
+
+
+def _timed(fn, seconds: float) -> float:
+    """Calls per second of ``fn`` over about ``seconds``."""
+    fn()
+    count, start = 0, time.perf_counter()
+    while time.perf_counter() - start < seconds:
+        fn()
+        count += 1
+    return count / (time.perf_counter() - start)
+
+
+def ppo_figures(cfg: TrainConfig, seconds: float) -> dict[str, float]:
+    env = DynamicSoaringVectorEnv(cfg.env.num_envs, training_env_config(cfg.env, (0.0, 180.0)))
+    agent = PPOAgent(env.single_observation_space.shape[0], cfg)
+    obs, _ = env.reset(seed=0)
+    state = {"obs": obs}
+
+    def collect() -> None:
+        _, action, _, _ = agent.act(state["obs"])
+        state["obs"], *_ = env.step(action.clamp(-1, 1).numpy())
+
+    env_rate = _timed(collect, seconds) * cfg.env.num_envs
+    n = cfg.ppo.minibatch_size
+    batch = {"obs": torch.randn(n, obs.shape[1]), "actions": torch.randn(n, 2), "log_probs": torch.zeros(n),
+             "advantages": torch.randn(n), "returns": torch.randn(n)}
+    one_pass = PPOAgent(obs.shape[1], cfg)
+    one_pass.cfg = type(cfg.ppo)(**{**cfg.ppo.__dict__, "epochs": 1})
+    generator = torch.Generator().manual_seed(0)
+    update_rate = _timed(lambda: one_pass.update(batch, generator), seconds)
+    samples = cfg.env.num_envs * cfg.ppo.rollout_steps
+    updates = cfg.ppo.epochs * math.ceil(samples / n)
+    iteration = samples / env_rate + updates / update_rate
+    return {"env steps/s (collect)": env_rate, "updates/s": update_rate, "end-to-end steps/s": samples / iteration}
+
+
+def sac_figures(cfg: TrainConfig, seconds: float) -> dict[str, float]:
+    env = DynamicSoaringVectorEnv(cfg.env.num_envs, training_env_config(cfg.env, (0.0, 180.0)))
+    size = env.single_observation_space.shape[0]
+    agent = SACAgent(size, cfg)
+    buffer = ReplayBuffer(max(cfg.sac.batch_size * 4, 10_000), size)
+    rng = np.random.default_rng(0)
+    obs, _ = env.reset(seed=0)
+    while buffer.size < buffer.capacity:
+        action = rng.uniform(-1, 1, (env.num_envs, 2)).astype(np.float32)
+        nxt, reward, term, trunc, _ = env.step(action)
+        buffer.add(obs, action, reward, nxt, term | trunc)
+        obs = nxt
+    state = {"obs": obs}
+
+    def collect() -> None:
+        state["obs"], *_ = env.step(agent.act(state["obs"]))
+
+    env_rate = _timed(collect, seconds) * cfg.env.num_envs
+    update_rate = _timed(lambda: agent.update(buffer.sample(cfg.sac.batch_size, rng)), seconds)
+    per_vector_step = 1.0 / (env_rate / cfg.env.num_envs) + cfg.sac.updates_per_env_step / update_rate
+    return {"env steps/s (collect)": env_rate, "updates/s": update_rate,
+            "end-to-end steps/s": cfg.env.num_envs / per_vector_step}
+
+
+def milestones(log_path: Path) -> None:
+    rows = list(csv.DictReader(log_path.open()))
+    evaluated = [r for r in rows if r.get("eval_success") not in ("", "nan", None)]
+    print(f"{log_path}: {len(rows)} iterations, {len(evaluated)} evaluations")
+    for level in (0.5, 0.9, 0.95):
+        hit = next((r for r in evaluated if float(r["eval_success"]) >= level), None)
+        if hit is None:
+            best = max((float(r["eval_success"]) for r in evaluated), default=float("nan"))
+            print(f"  {level:.0%}: not reached (best {best:.3f})")
+        else:
+            print(f"  {level:.0%}: {float(hit['minutes']):.1f} min, {int(float(hit['step'])) / 1e6:.1f} M steps")
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--profiles", nargs="*", default=["ppo", "ppo_finetune", "sac", "paper"])
+    parser.add_argument("--threads", type=int, default=1)
+    parser.add_argument("--seconds", type=float, default=3.0)
+    parser.add_argument("--log", type=Path, nargs="*", default=[], help="training logs to read milestones from")
+    args = parser.parse_args()
+    torch.set_num_threads(args.threads)
+    for path in args.log:
+        milestones(path)
+    if args.log:
+        return
+    print(f"torch threads: {args.threads}")
+    for name in args.profiles:
+        cfg = PROFILES[name]
+        figures = ppo_figures(cfg, args.seconds) if cfg.algorithm == "ppo" else sac_figures(cfg, args.seconds)
+        text = ", ".join(f"{k} {v:,.0f}" if v >= 10 else f"{k} {v:.2f}" for k, v in figures.items())
+        print(f"{name:13s} ({cfg.algorithm}, {cfg.env.num_envs} envs, hidden {cfg.network.actor_hidden}): {text}")
+        hours_per_million = 1e6 / figures["end-to-end steps/s"] / 3600
+        print(f"{'':13s} -> {hours_per_million:.3f} h per million environment steps (paper, RTX A4000: 0.3-0.6 h)")
+
+
+if __name__ == "__main__":
+    main()
