@@ -25,7 +25,7 @@ import numpy as np
 from ds_mission.config import ControlSettings, PhaseSettings
 from ds_mission.evaluation import Evaluation
 from ds_mission.phases import transition_index
-from ds_mission.statistics import Map2D, binned_mean_2d
+from ds_mission.statistics import binned_mean_2d
 from ds_sim.config import GliderParams
 from ds_sim.dynamics import Kinematics
 from ds_sim.observations import raw_features

@@ -17,7 +17,7 @@ the target, m/s), distance (m), harvest_rate (W) and the action chosen at that p
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass, field, fields
+from dataclasses import dataclass, fields
 from pathlib import Path
 from typing import Any, Callable, Union
 
@@ -161,7 +161,6 @@ class Evaluation:
     episodes: Episodes
     trajectories: Trajectories | None = None
     wall_time: float = 0.0
-    extra: dict[str, Any] = field(default_factory=dict)
 
     def flight(self, i: int) -> dict[str, np.ndarray]:
         if self.trajectories is None:

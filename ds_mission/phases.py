@@ -102,7 +102,8 @@ def phase_summary(table: dict[str, np.ndarray]) -> dict[str, Any]:
     return out
 
 
-def phase_maps(table: dict[str, np.ndarray], maps: MapSettings, x: str = "psi_t_deg", y: str = "w_ref") -> dict[str, Map2D]:
+def phase_maps(table: dict[str, np.ndarray], maps: MapSettings, x: str = "psi_t_deg",
+               y: str = "w_ref") -> dict[str, Map2D]:
     """Maps of SiR (over all successful flights) and of every phase quantity (over flights with
     a t*) in the (x, y) plane; keys of ``MAP_FIELDS``."""
     edges = {"psi_t_deg": maps.psi_t_edges_deg, "w_ref": maps.w_ref_edges, "delta": maps.delta_edges}

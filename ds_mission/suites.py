@@ -189,7 +189,8 @@ def run_generalization(run: SuiteRun) -> dict[str, Any]:
         "eta_epsilon": density,
     }
     numbers["figures"] = [
-        run.figure(figures.sweep_grid_figure, "generalization_wind.png", {k.replace("_", " "): v for k, v in wind.items()}),
+        run.figure(figures.sweep_grid_figure, "generalization_wind.png",
+                   {k.replace("_", " "): v for k, v in wind.items()}),
         run.figure(figures.sweep_grid_figure, "generalization_targets.png",
                    {"static targets": distance, "moving targets": moving}),
         run.figure(figures.sweep_grid_figure, "generalization_targets_timeout.png",

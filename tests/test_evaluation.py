@@ -74,7 +74,8 @@ def test_small_evaluation_reproducible_for_its_seed():
     b = evaluate(STEER, config, 24, seed=7, batch_size=12, record=True)
     c = evaluate(STEER, config, 24, seed=8, batch_size=12)
     assert _same(a.episodes, b.episodes)
-    assert all(np.array_equal(a.trajectories.data[k], b.trajectories.data[k], equal_nan=True) for k in a.trajectories.data)
+    data_a, data_b = a.trajectories.data, b.trajectories.data
+    assert all(np.array_equal(data_a[k], data_b[k], equal_nan=True) for k in data_a)
     assert not np.array_equal(a.episodes.psi_t_deg, c.episodes.psi_t_deg)
     assert a.episodes.seed.tolist() == list(range(7, 31))
     cells = run_cells(STEER, [Cell("same", config, 24, 7)], batch_size=12)

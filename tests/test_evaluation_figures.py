@@ -95,7 +95,8 @@ def test_generalization_figures(tiny, tmp_path):
 
 def test_every_suite_runs_and_report_quotes_paper(tmp_path):
     g = GeneralizationSettings(episodes_per_cell=3, episodes_per_line=6, lengths=(21.35, 512.0), intensities=(0.0, 1.0),
-                               target_distances=(300.0, 800.0), moving_speeds=(0.0, 16.0), moving_headings_deg=(-90.0, 90.0),
+                               target_distances=(300.0, 800.0), moving_speeds=(0.0, 16.0),
+                               moving_headings_deg=(-90.0, 90.0),
                                noise_levels=(0.0, 0.1), wind_directions_deg=(0.0, 90.0), envelope_w_refs=(10.0,))
     settings = replace(EvaluationSettings().with_episodes(12), generalization=g, batch_size=6)
     run = SuiteRun([resolve_policy(STEER)], settings, tmp_path, progress=lambda message: None)

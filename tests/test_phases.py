@@ -84,7 +84,8 @@ def _evaluation(flights: list[dict[str, np.ndarray]], outcomes: list[str]) -> Ev
     episodes = Episodes(
         seed=np.arange(n), psi_t_deg=np.linspace(10.0, 170.0, n), w_ref=10 * ones, delta=DELTA * ones, z0=Z0 * ones,
         psi_w_deg=90 * ones, target_distance=512 * ones, target_speed=0 * ones, target_heading_deg=0 * ones,
-        outcome=np.array(outcomes), crash_reason=np.array([""] * n), decisions=np.array([f["time"].size - 1 for f in flights]),
+        outcome=np.array(outcomes), crash_reason=np.array([""] * n),
+        decisions=np.array([f["time"].size - 1 for f in flights]),
         duration=np.array([f["time"][-1] for f in flights]), final_distance=0 * ones, clipped_actions=np.zeros(n, int),
     )
     offsets = np.concatenate([[0], np.cumsum([f["time"].size for f in flights])])
