@@ -26,8 +26,8 @@ from ds_policy.config import PROFILES, EnvSettings, TrainConfig, apply_overrides
 from ds_policy.curriculum import PsiTCurriculum
 from ds_policy.policy_file import export_policy
 from ds_policy.ppo import PPOAgent, gae
-from ds_policy.quick_eval import fly_once, success_rate
 from ds_policy.sac import train_sac
+from ds_mission.evaluation import evaluate
 from ds_sim.config import EnvConfig, make_config
 from ds_sim.observations import observation_spec
 from ds_sim.vector_env import DynamicSoaringVectorEnv
@@ -144,9 +144,9 @@ class TrainingRun:
             with torch.no_grad():
                 return policy_module(torch.from_numpy(obs)).numpy()
 
-        results = fly_once(act, self.test_config, self.cfg.eval_episodes, self.cfg.eval_seed)
-        sr = success_rate(results)
-        crash = float(np.mean(results["outcome"] == "crash"))
+        episodes = evaluate(act, self.test_config, self.cfg.eval_episodes, self.cfg.eval_seed).episodes
+        sr = float(np.mean(episodes.is_("success")))
+        crash = float(np.mean(episodes.is_("crash")))
         self.evaluations.append({"step": step, "success_rate": sr, "crash_rate": crash,
                                  "minutes": self.elapsed / 60})
         if sr > self.best_sr:

@@ -127,7 +127,7 @@ def test_resume_continues_exactly(tmp_path, algorithm):
 def test_tiny_ppo_run_learns_to_stay_airborne(tmp_path):
     """On an easy pinned task (strong wind, crosswind target), a few seconds of PPO must beat the
     untrained network's flight time by a clear margin."""
-    from ds_policy.quick_eval import fly_once
+    from ds_mission.evaluation import evaluate
     from ds_sim.config import make_config
 
     assert _run(tmp_path, "tiny", "total_steps=61440", "env.weak_wind_fraction=0", "env.psi_t_edge_fraction=0",
@@ -138,8 +138,8 @@ def test_tiny_ppo_run_learns_to_stay_airborne(tmp_path):
     def zero_policy(obs):  # what an untrained PPO actor does: near-zero mean actions
         return np.zeros((obs.shape[0], 2), np.float32)
 
-    after = fly_once(trained, cfg, 64, seed=5)["decisions"].mean()
-    before = fly_once(zero_policy, cfg, 64, seed=5)["decisions"].mean()
+    after = evaluate(trained, cfg, 64, seed=5).episodes.decisions.mean()
+    before = evaluate(zero_policy, cfg, 64, seed=5).episodes.decisions.mean()
     assert first["step"] >= 61440
     assert after > 1.5 * before, (before, after)
 
