@@ -204,19 +204,11 @@ def train_sac(cfg: TrainConfig, run: Any, resume: dict[str, Any] | None) -> Any:
         now = time.time()
         if now - window_start >= cfg.log_every_seconds or not np.isnan(eval_sr):
             speed = window_steps / max(now - window_start, 1e-9)
-            recent = np.array(run.recent) if run.recent else np.array([""])
-            run.log({"step": step, "minutes": round(run.elapsed / 60, 3), "steps_per_s": round(speed),
-                     "updates": updates, "train_success": float(np.mean(recent == "success")),
-                     "train_crash": float(np.mean(recent == "crash")),
-                     "train_timeout": float(np.mean(recent == "timeout")),
-                     "psi_t_low": curriculum.low, "psi_t_high": curriculum.high, "eval_success": eval_sr,
-                     **{k: stats.get(k, float("nan")) for k in ("critic_loss", "actor_loss", "alpha", "entropy")}})
-            run.progress(step, speed, curriculum, f"alpha {stats.get('alpha', float('nan')):.3f}", force=True)
+            losses = {k: stats.get(k, float("nan")) for k in ("critic_loss", "actor_loss", "alpha", "entropy")}
+            run.log_iteration(step, speed, curriculum, eval_sr, {"updates": updates, **losses},
+                              f"alpha {losses['alpha']:.3f}")
             window_start, window_steps = now, 0
         if step >= next_ckpt:
             checkpoint()
             next_ckpt += cfg.checkpoint_every_steps
-    run.evaluate_and_export(agent.policy(), step)
-    checkpoint()
-    run.export(agent.policy(), run.dir / "final.pt", step, {"selection_success_rate": run.evaluations[-1]["success_rate"]})
-    return run.dir / "best.pt"
+    return run.finish(agent.policy(), step, checkpoint)

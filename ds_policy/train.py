@@ -136,6 +136,23 @@ class TrainingRun:
               f"timeout {share['timeout']:.3f}  psi_t [{lo:.0f}, {hi:.0f}]  best eval {self.best_sr:.3f}"
               f"  ETA {remaining / 60:.0f} min {extra}", flush=True)
 
+    def log_iteration(self, step: int, speed: float, curriculum: PsiTCurriculum, eval_sr: float,
+                      extra: dict[str, float], note: str) -> None:
+        """One CSV row (common columns + the algorithm's ``extra``) and a progress line."""
+        recent = np.array(self.recent) if self.recent else np.array([""])
+        self.log({"step": step, "minutes": round(self.elapsed / 60, 3), "steps_per_s": round(speed),
+                  **{f"train_{k}": float(np.mean(recent == k)) for k in ("success", "crash", "timeout")},
+                  "psi_t_low": curriculum.low, "psi_t_high": curriculum.high, "eval_success": eval_sr, **extra})
+        self.progress(step, speed, curriculum, note, force=not np.isnan(eval_sr))
+
+    def finish(self, policy_module: torch.nn.Module, step: int, checkpoint: Callable[[], None]) -> Path:
+        """Final evaluation, checkpoint and ``final.pt``; returns the best policy's path."""
+        self.evaluate_and_export(policy_module, step)
+        checkpoint()
+        self.export(policy_module, self.dir / "final.pt", step,
+                    {"selection_success_rate": self.evaluations[-1]["success_rate"]})
+        return self.dir / "best.pt"
+
     def evaluate_and_export(self, policy_module: torch.nn.Module, step: int) -> float:
         """Deterministic SR on the selection seeds; export ``best.pt`` when it improves."""
         policy_module.eval()
@@ -260,21 +277,11 @@ def train_ppo(cfg: TrainConfig, run: TrainingRun, resume: dict[str, Any] | None)
         if step >= next_eval:
             eval_sr = run.evaluate_and_export(agent.policy(), step)
             next_eval += cfg.eval_every_steps
-        recent = np.array(run.recent) if run.recent else np.array([""])
-        run.log({"step": step, "minutes": round(run.elapsed / 60, 3), "steps_per_s": round(speed),
-                 "train_success": float(np.mean(recent == "success")),
-                 "train_crash": float(np.mean(recent == "crash")),
-                 "train_timeout": float(np.mean(recent == "timeout")),
-                 "psi_t_low": curriculum.low, "psi_t_high": curriculum.high,
-                 "eval_success": eval_sr, "lr": lr, **stats})
-        run.progress(step, speed, curriculum, f"std {stats['action_std']:.3f}", force=not np.isnan(eval_sr))
+        run.log_iteration(step, speed, curriculum, eval_sr, {"lr": lr, **stats}, f"std {stats['action_std']:.3f}")
         if step >= next_ckpt:
             checkpoint()
             next_ckpt += cfg.checkpoint_every_steps
-    run.evaluate_and_export(agent.policy(), step)
-    checkpoint()
-    run.export(agent.policy(), run.dir / "final.pt", step, {"selection_success_rate": run.evaluations[-1]["success_rate"]})
-    return run.dir / "best.pt"
+    return run.finish(agent.policy(), step, checkpoint)
 
 
 TRAINERS: dict[str, Callable[[TrainConfig, TrainingRun, dict[str, Any] | None], Path]] = {
