@@ -5,7 +5,8 @@ topics transient-local, so the mission and statuses published before the recorde
 recorded too) and takes the CDR bytes without deserialising them (``raw=True``). Messages are
 logged at their receive time (system clock, ns), as ``ros2 bag record`` does.
 
-The bag is written in chunks of ``chunk_bytes`` that are also closed every ``flush_period``
+Every flush it publishes ``/ds/recorder_status`` with the messages on record per topic (the
+launcher waits for the recorder to catch up before it stops the stack). The bag is written in chunks of ``chunk_bytes`` that are also closed every ``flush_period``
 seconds of wall clock, so a recorder killed with SIGKILL leaves a file from which the ``mcap``
 reader recovers everything up to the last flush (:func:`ds_mission.bag.read_bag`). SIGINT and
 SIGTERM shut the node down cleanly and finalise the bag (summary, footer, ``metadata.yaml``).
@@ -22,8 +23,10 @@ from pathlib import Path
 from rclpy.node import Node
 
 from ds_mission.bag import DEFAULT_CHUNK_BYTES, BagWriter
+from diagnostic_msgs.msg import DiagnosticStatus
+
 from ds_msgs_py.node_tools import declare_config, publisher, run_node, subscription
-from ds_msgs_py.topics import TOPICS
+from ds_msgs_py.topics import RECORDER, RECORDER_STATUS_NAME, TOPICS, Status, pack_status
 
 
 @dataclass(frozen=True)
@@ -33,7 +36,7 @@ class RecorderConfig:
     out: str = ""  # bag directory to create (must not exist); "" -> runs/bags/<date-time>
     chunk_bytes: int = DEFAULT_CHUNK_BYTES  # close a chunk once it holds this many bytes
     flush_period: float = 0.5  # s wall clock between forced chunk flushes (bounds a SIGKILL's loss)
-    topics: tuple[str, ...] = ()  # topics to record; () = all of the stack's
+    topics: tuple[str, ...] = ()  # topics to record; () = all of the stack's but the recorder's own
 
 
 def default_bag_path() -> Path:
@@ -46,7 +49,7 @@ class RecorderNode(Node):
     def __init__(self, **node_kwargs) -> None:
         super().__init__("ds_recorder", start_parameter_services=False, **node_kwargs)
         self.cfg = declare_config(self, RecorderConfig)
-        names = self.cfg.topics or tuple(TOPICS)
+        names = self.cfg.topics or tuple(n for n, spec in TOPICS.items() if spec.publisher != RECORDER)
         unknown = [n for n in names if n not in TOPICS]
         if unknown:
             raise SystemExit(f"ds_recorder: unknown topics {unknown}; known: {list(TOPICS)}")
@@ -57,6 +60,7 @@ class RecorderNode(Node):
             raise SystemExit(f"ds_recorder: cannot create the bag {self.path}: {exc}") from None
         for name in names:
             subscription(self, name, self._writer_for(name), raw=True)
+        self.status_pub = publisher(self, "/ds/recorder_status")
         self.create_timer(self.cfg.flush_period, self._flush)
         self.get_logger().info(f"recording {len(names)} topics to {self.path}")
 
@@ -67,8 +71,13 @@ class RecorderNode(Node):
         return write
 
     def _flush(self) -> None:
-        if self.writer is not None:
-            self.writer.flush()
+        """Hand the pending chunk to the OS and say how much is on record."""
+        if self.writer is None:
+            return
+        self.writer.flush()
+        values = {"path": str(self.path), **self.writer.counts}
+        self.status_pub.publish(pack_status(Status(DiagnosticStatus.OK, RECORDER_STATUS_NAME,
+                                                   f"{sum(self.writer.counts.values())} messages", values)))
 
     def close(self) -> None:
         """Finalise the bag (called once on shutdown)."""

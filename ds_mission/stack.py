@@ -36,6 +36,7 @@ from ds_msgs_py.topics import (
     OBSERVATION,
     POLICY,
     RECORDER,
+    RECORDER_STATUS_NAME,
     RUNNING,
     SIM,
     SIM_STATUS_KEYS,
@@ -144,15 +145,18 @@ class FlightResult:
 class Monitor(Node):
     """Watches ``/ds/mission_status`` and ``/ds/sim_status`` for progress and the outcome."""
 
-    def __init__(self, progress: Callable[[Status], None] | None) -> None:
+    def __init__(self, progress: Callable[[Status], None] | None, expect_recorder: bool) -> None:
         super().__init__("ds_stack_monitor", start_parameter_services=False)
+        self.expect_recorder = expect_recorder
         self.mission: Status | None = None
         self.sim: Status | None = None
+        self.recorder: Status | None = None
         self.flying_since: float | None = None
         self.ended_at: float | None = None
         self.progress = progress
         subscription(self, "/ds/mission_status", self._on_mission)
         subscription(self, "/ds/sim_status", self._on_sim)
+        subscription(self, "/ds/recorder_status", self._on_recorder)
 
     def _on_mission(self, msg) -> None:
         self.mission = unpack_status(msg, MISSION_STATUS_NAME, MISSION_STATUS_KEYS)
@@ -166,9 +170,20 @@ class Monitor(Node):
         if self.sim.values["phase"] != "waiting" and self.flying_since is None:
             self.flying_since = time.monotonic()
 
+    def _on_recorder(self, msg) -> None:
+        self.recorder = unpack_status(msg, RECORDER_STATUS_NAME, ("path",))
+
     @property
     def done(self) -> bool:
         return self.ended_at is not None
+
+    def settled(self) -> bool:
+        """The simulator reported its end and the recorder (if any) has every state on record."""
+        if self.sim is None or self.sim.values["phase"] not in ("ended", "aborted"):
+            return False
+        if self.recorder is None:
+            return not self.expect_recorder
+        return int(self.recorder.values.get("/ds/state_vector", 0)) >= int(self.sim.values["steps"]) + 1
 
 
 def _result(monitor: Monitor, stack: StackConfig, started: float, reason: str = "") -> FlightResult:
@@ -185,11 +200,12 @@ def _result(monitor: Monitor, stack: StackConfig, started: float, reason: str = 
     )
 
 
-def _wait_for_sim_counters(executor: SingleThreadedExecutor, monitor: Monitor, seconds: float = 1.0) -> None:
-    """Give the simulator's final status (latency figures) a moment to arrive."""
-    deadline = time.monotonic() + seconds
-    spin_until(executor, lambda: time.monotonic() > deadline or (
-        monitor.sim is not None and monitor.sim.values.get("phase") in ("ended", "aborted")))
+def _settle(executor: SingleThreadedExecutor, monitor: Monitor, seconds: float = 30.0) -> None:
+    """After the outcome: wait for the simulator's final status and for the recorder to catch up
+    with the flight (it may lag on a busy machine; KEEP_ALL queues keep what it has not taken)."""
+    if monitor.done:
+        deadline = time.monotonic() + seconds
+        spin_until(executor, lambda: time.monotonic() > deadline or monitor.settled())
 
 
 def fly(stack: StackConfig, progress: Callable[[Status], None] | None = None) -> FlightResult:
@@ -209,13 +225,13 @@ def _fly_in_process(stack: StackConfig, configs: dict[str, Any], progress, start
         for role in (RECORDER, MISSION, POLICY, OBSERVATION, SIM):  # recorder first: it hears everything
             if role in configs:
                 nodes.append(NODE_CLASSES[role](parameter_overrides=config_overrides(configs[role])))
-        monitor = Monitor(progress)
+        monitor = Monitor(progress, stack.record)
         nodes.append(monitor)
         for node in nodes:
             executor.add_node(node)
         deadline = started + stack.flight_timeout
         spin_until(executor, lambda: monitor.done or time.monotonic() > deadline)
-        _wait_for_sim_counters(executor, monitor)
+        _settle(executor, monitor)
         result = _result(monitor, stack, started, reason="interrupted or flight_timeout reached")
         result.sim.update({k: str(v) for k, v in _in_process_latency(nodes).items()})
         return result
@@ -285,7 +301,7 @@ def _fly_processes(stack: StackConfig, configs: dict[str, Any], progress, starte
     reason = "interrupted"
     rclpy.init()
     try:
-        monitor = Monitor(progress)
+        monitor = Monitor(progress, stack.record)
         executor = SingleThreadedExecutor()
         executor.add_node(monitor)
         deadline = started + stack.flight_timeout
@@ -304,7 +320,7 @@ def _fly_processes(stack: StackConfig, configs: dict[str, Any], progress, starte
             return False
 
         spin_until(executor, stop_waiting)
-        _wait_for_sim_counters(executor, monitor)
+        _settle(executor, monitor)
         result = _result(monitor, stack, started, reason)
         executor.remove_node(monitor)
         monitor.destroy_node()

@@ -34,10 +34,12 @@ BODY_FRAME = "glider"
 
 # --------------------------------------------------------------------------- QoS
 STREAM_QOS = QoSProfile(
-    history=HistoryPolicy.KEEP_LAST, depth=64,
+    history=HistoryPolicy.KEEP_ALL, depth=64,
     reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.VOLATILE,
 )
-"""Per-step and per-decision streams: reliable, deep enough for a lockstep burst of k steps."""
+"""Per-step and per-decision streams: reliable and KEEP_ALL, so a subscriber that falls behind
+(the recorder, on a busy machine) gets every message late rather than losing the oldest, and a
+publisher far ahead of a subscriber is slowed down by DDS flow control instead."""
 
 LATCHED_QOS = QoSProfile(
     history=HistoryPolicy.KEEP_LAST, depth=1,
@@ -108,6 +110,8 @@ TOPICS: dict[str, TopicSpec] = _topics(
               "target position (m, world) at the stamp"),
     TopicSpec("/ds/mission_status", DiagnosticStatus, LATCHED_QOS, MISSION, (RECORDER,),
               "outcome, episode, time, distance, energy gained, autopilot and reason"),
+    TopicSpec("/ds/recorder_status", DiagnosticStatus, LATCHED_QOS, RECORDER, (),
+              "bag path and the messages recorded per topic (every flush)"),
 )
 
 
@@ -347,18 +351,18 @@ class ActionMap:
     def to_action(self, bank: float, lift_coefficient: float) -> np.ndarray:
         """(phi, C_L) -> the action (2,) float64 whose forward map reproduces them exactly."""
         a0 = _exact_inverse(bank, lambda a: self.bank_limit * a, bank / self.bank_limit)
-        a1 = _exact_inverse(lift_coefficient, lambda a: self.cl_min + self.cl_half_span * (a + 1.0),
-                            (lift_coefficient - self.cl_min) / self.cl_half_span - 1.0)
-        return np.array([a0, a1])
+        # C_L = cl_min + h u with u = a + 1: find u first (a + 1 rounds, a - 1 does not lose it back)
+        u = _exact_inverse(lift_coefficient, lambda v: self.cl_min + self.cl_half_span * v,
+                           (lift_coefficient - self.cl_min) / self.cl_half_span)
+        return np.array([a0, u - 1.0])
 
 
 def _exact_inverse(target: float, forward: Any, guess: float) -> float:
-    """The float next to ``guess`` (within 4 ulps) that ``forward`` maps to ``target`` exactly,
-    else ``guess``."""
+    """The float within 8 ulps of ``guess`` that ``forward`` maps to ``target`` exactly, else ``guess``."""
     if forward(guess) == target:
         return guess
     down = up = guess
-    for _ in range(4):
+    for _ in range(8):
         down, up = math.nextafter(down, -math.inf), math.nextafter(up, math.inf)
         for candidate in (down, up):
             if forward(candidate) == target:
@@ -491,8 +495,9 @@ def unpack_status(msg: DiagnosticStatus, name: str | None = None, required: tupl
 MISSION_STATUS_NAME = "ds_mission"
 SIM_STATUS_NAME = "ds_sim"
 POLICY_STATUS_NAME = "ds_policy"
+RECORDER_STATUS_NAME = "ds_recorder"
 MISSION_STATUS_KEYS = ("outcome", "episode", "time", "decisions", "distance", "energy_gained", "altitude",
                        "autopilot", "reason")
-SIM_STATUS_KEYS = ("phase", "mode", "autopilot", "decisions", "deadline_misses", "rejected_actions",
+SIM_STATUS_KEYS = ("phase", "mode", "autopilot", "decisions", "steps", "deadline_misses", "rejected_actions",
                    "failsafe_engagements", "reason", "outcome", "time", "answer_ms_median", "answer_ms_p99")
 RUNNING = "running"

@@ -285,7 +285,7 @@ class SimulatorNode(Node):
         if self.autopilot == "failsafe" and self.phase == FLYING:
             level = DiagnosticStatus.WARN
         values = {"phase": self.phase, "mode": self.cfg.mode, "autopilot": self.autopilot,
-                  "decisions": self.decisions, "deadline_misses": self.deadline_misses,
+                  "decisions": self.decisions, "steps": self.step, "deadline_misses": self.deadline_misses,
                   "rejected_actions": self.rejected, "failsafe_engagements": self.failsafe_engagements,
                   "reason": self.reason, "outcome": self.outcome, "time": 0.0 if self.batch is None else
                   float(self.batch.time[0]), **{k: f"{v:.4f}" for k, v in self.answer_latency().items()}}

@@ -6,6 +6,7 @@ import os
 import signal
 import subprocess
 import sys
+import time
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -13,7 +14,13 @@ from typing import Any
 import numpy as np
 
 import ds_msgs_py  # noqa: F401  (loopback discovery before anything loads rclpy)
+import rclpy
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.parameter import Parameter
+from rclpy.parameter_client import AsyncParameterClient
+
 from ds_mission.bag import read_bag
+from ds_mission.stack import Monitor, ProcessGroup, StackConfig, node_configs
 from ds_msgs_py.topics import STATE_LABELS
 from ds_policy.policy_file import load_policy
 from ds_sim.config import make_config
@@ -98,3 +105,53 @@ def run_script(args: list[str], timeout: float, env: dict[str, str] | None = Non
         out, _ = proc.communicate()
         raise AssertionError(f"{args} did not finish within {timeout} s:\n{out[-4000:]}") from None
     return subprocess.CompletedProcess(args, proc.returncode, out, "")
+
+
+class StackDriver:
+    """A stack of node processes plus a monitor in the test process, to act on a flight while it
+    flies (swap the policy, kill a node). Use as a context manager; always stops every node."""
+
+    def __init__(self, stack: StackConfig) -> None:
+        self.stack = stack
+        self.group = ProcessGroup(stack, node_configs(stack))
+
+    def __enter__(self) -> "StackDriver":
+        rclpy.init()
+        self.monitor = Monitor(None, self.stack.record)
+        self.executor = SingleThreadedExecutor()
+        self.executor.add_node(self.monitor)
+        return self
+
+    def wait(self, condition, timeout: float, what: str) -> None:
+        """Spin until ``condition()``; fail with the node logs after ``timeout`` s."""
+        deadline = time.monotonic() + timeout
+        while not condition():
+            if time.monotonic() > deadline:
+                logs = "\n".join(f"--- {r}\n{self.group.log_tail(r, 15)}" for r in self.group.procs)
+                raise AssertionError(f"timed out waiting for {what}\n{logs}")
+            self.executor.spin_once(timeout_sec=0.05)
+
+    def sim_time(self) -> float:
+        status = self.monitor.mission
+        return float(status.values["time"]) if status else 0.0
+
+    def set_policy(self, path: str | Path) -> tuple[bool, str]:
+        """Set the policy node's ``policy`` parameter; (accepted, reason)."""
+        client = AsyncParameterClient(self.monitor, "ds_policy")
+        assert client.wait_for_services(timeout_sec=10.0), "policy node has no parameter services"
+        future = client.set_parameters([Parameter("policy", value=str(path))])
+        self.wait(future.done, 30.0, "the parameter service to answer")
+        result = future.result().results[0]
+        return result.successful, result.reason
+
+    def kill(self, role: str) -> None:
+        proc = self.group.procs[role]
+        proc.send_signal(signal.SIGKILL)
+        proc.wait(timeout=10)
+
+    def __exit__(self, *exc: object) -> None:
+        try:
+            self.monitor.destroy_node()
+        finally:
+            rclpy.try_shutdown()
+            self.group.stop()

@@ -1,0 +1,155 @@
+"""Messages of the ROS stack: pack/unpack round trips and validation, the exact action map,
+the mission judge against the env, typed node configs. No DDS traffic here."""
+
+from __future__ import annotations
+
+import json
+import math
+
+import numpy as np
+import pytest
+
+import ds_msgs_py  # noqa: F401
+from ds_mission.judge import MissionJudge
+from ds_msgs_py import topics as t
+from ds_msgs_py.node_tools import config_arguments
+from ds_sim.batch import SoaringBatch
+from ds_sim.config import make_config
+from ds_sim.sim_node import SimConfig
+
+
+def sample(**kw) -> t.StateSample:
+    base = dict(state=np.array([15.0, 0.1, 1.2, 3.0, -4.0, 5.0]), bank=0.3, lift_coefficient=0.9, time=0.059, step=4)
+    return t.StateSample(**{**base, **kw})
+
+
+def test_state_vector_round_trip_is_exact_and_labelled():
+    s = sample()
+    msg = t.pack_state_vector(s)
+    assert msg.layout.dim[0].label == "u,theta,psi,x,y,z,phi,CL,t,step"
+    back = t.unpack_state_vector(msg)
+    assert np.array_equal(back.state, s.state) and back.time == s.time and back.step == 4
+    assert (back.bank, back.lift_coefficient) == (0.3, 0.9)
+
+
+@pytest.mark.parametrize("mutate, match", [
+    (lambda m: setattr(m.layout.dim[0], "label", "u,theta"), "labelled"),
+    (lambda m: setattr(m, "data", list(m.data)[:-1]), "expected 10 values"),
+    (lambda m: m.data.__setitem__(0, math.nan), "must be finite"),
+    (lambda m: m.data.__setitem__(9, 2.5), "non-negative integer"),
+])
+def test_state_vector_refuses_malformed(mutate, match):
+    msg = t.pack_state_vector(sample())
+    mutate(msg)
+    with pytest.raises(t.MessageError, match=match):
+        t.unpack_state_vector(msg)
+
+
+def test_state_vector_non_finite_state_can_be_judged():
+    msg = t.pack_state_vector(sample(state=np.array([math.nan, 0.0, 0.0, 0.0, 0.0, 1.0])))
+    assert math.isnan(t.unpack_state_vector(msg, require_finite=False).state[0])
+
+
+def test_odometry_attitude_round_trip():
+    s = sample(state=np.array([12.0, -0.2, 2.5, 1.0, 2.0, 3.0]), bank=-0.7)
+    state, bank = t.unpack_odometry(t.pack_odometry(s))
+    assert np.allclose(state, s.state) and bank == pytest.approx(-0.7)
+
+
+def test_stamps_are_nanosecond_exact():
+    stamp = t.to_stamp(12.3456789012)
+    assert (stamp.sec, stamp.nanosec) == (12, 345678901)
+    assert t.stamp_ns(stamp) == 12_345_678_901
+
+
+def test_action_map_inverse_reproduces_controls_bit_for_bit():
+    glider = make_config().glider
+    amap = t.ActionMap.from_glider(glider)
+    batch = SoaringBatch(make_config(), 1)
+    rng = np.random.default_rng(0)
+    for a in rng.uniform(-1, 1, (2000, 2)).astype(np.float32):
+        phi, cl = amap.to_controls(a)
+        batch.set_controls(amap.to_action(phi, cl)[None])
+        direct = SoaringBatch(make_config(), 1)
+        direct.set_controls(a.astype(np.float64)[None])
+        assert batch.bank[0] == direct.bank[0] == phi and batch.lift_coefficient[0] == direct.lift_coefficient[0] == cl
+
+
+def test_action_unpack_refuses_nan_and_out_of_limits():
+    amap = t.ActionMap.from_glider(make_config().glider)
+    with pytest.raises(t.MessageError, match="finite"):
+        t.unpack_action(t.pack_action(t.to_stamp(1.0), math.nan, 0.5), amap)
+    with pytest.raises(t.MessageError, match="bank limit"):
+        t.unpack_action(t.pack_action(t.to_stamp(1.0), 2.0, 0.5), amap)
+    with pytest.raises(t.MessageError, match="outside"):
+        t.unpack_action(t.pack_action(t.to_stamp(1.0), 0.1, 1.6), amap)
+
+
+def test_observation_checks_labels_size_and_clip():
+    features = ("dx_e", "dy_e")
+    obs = t.Observation(t.to_stamp(0.5), "X", features, np.array([0.5, -1.0], dtype=np.float32))
+    back = t.unpack_observation(t.pack_observation(obs), features, 10.0)
+    assert np.array_equal(back.values, obs.values) and t.stamp_ns(back.stamp) == t.stamp_ns(obs.stamp)
+    with pytest.raises(t.MessageError, match="do not match"):
+        t.unpack_observation(t.pack_observation(obs), ("dx_e", "z"), 10.0)
+    msg = t.pack_observation(obs)
+    msg.position = [0.5, 11.0]
+    with pytest.raises(t.MessageError, match="clip"):
+        t.unpack_observation(msg, features, 10.0)
+
+
+def test_mission_and_status_round_trip():
+    config = json.loads(json.dumps(make_config().to_dict()))
+    m = t.Mission(2, 7, {"psi_t_deg": 90.0}, config, (1.5, -2.0), (0.0, 3.0))
+    back = t.unpack_mission(t.pack_mission(m))
+    assert back == m and back.target_at(2.0) == (1.5, 4.0)
+    with pytest.raises(t.MessageError, match="not a mission"):
+        t.unpack_mission(t.String(data="{}"))
+    status = t.Status(t.DiagnosticStatus.WARN, "x", "hello", {"a": "1.5"})
+    assert t.unpack_status(t.pack_status(status), "x", ("a",)).number("a") == 1.5
+    with pytest.raises(t.MessageError, match="lacks"):
+        t.unpack_status(t.pack_status(status), "x", ("b",))
+
+
+def test_every_topic_has_a_documented_publisher_and_type():
+    assert set(t.TOPICS) >= {"/clock", "/ds/state", "/ds/state_vector", "/ds/wind", "/ds/wind_gradient",
+                             "/ds/observation", "/ds/action", "/ds/target", "/ds/mission_status"}
+    for spec in t.TOPICS.values():
+        assert spec.publisher in t.ALL_ROLES and spec.doc and "/msg/" in spec.type_name
+    assert t.TOPICS["/ds/mission_status"].latched and not t.TOPICS["/ds/state"].latched
+
+
+def test_config_arguments_quote_strings_and_lists():
+    args = config_arguments(SimConfig(mode="realtime", rtf=2.0, roles=("sim", "policy")))
+    assert args[0] == "--ros-args"
+    assert 'mode:="realtime"' in args and "rtf:=2.0" in args and 'roles:=["sim", "policy"]' in args
+
+
+@pytest.mark.parametrize("seed, options", [(0, None), (1, {"state": {"z": 2.0}}), (5, {"psi_t_deg": 20.0}),
+                                           (9, {"state": {"u": 3.0, "theta": 0.5}})])
+def test_judge_agrees_with_the_env_step_by_step(seed, options):
+    """Feed the judge every physics step of an env episode (random actions): same verdict."""
+    config = make_config(max_decisions=150)
+    batch = SoaringBatch(config, 1)
+    batch.seed([seed])
+    batch.reset_slots(np.array([0]), options)
+    judge = MissionJudge(config, seed, options)
+    rng = np.random.default_rng(seed)
+    step, verdict = 0, None
+    while verdict is None:
+        batch.set_controls(rng.uniform(-1, 1, (1, 2)))
+        batch.begin_decision()
+        for _ in range(config.glider.steps_per_decision):
+            batch.physics_step()
+            step += 1
+            s = t.StateSample(batch.state[:, 0].copy(), 0.0, 0.0, float(batch.time[0]), step)
+            verdict = verdict or judge.judge(s)
+        result = batch.finish_decision()
+        if result["terminated"][0] or result["truncated"][0]:
+            break
+    info = result["info"]
+    assert verdict is not None
+    assert verdict.outcome == info["outcome"][0]
+    assert verdict.decisions == int(info["decision"][0])
+    if verdict.outcome == "crash":
+        assert verdict.reason == info["crash_reason"][0]

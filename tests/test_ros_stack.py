@@ -1,0 +1,117 @@
+"""The ROS stack end to end: lockstep flights equal the env's, the bag holds every topic at its
+rate and opens with both readers, the tools work on it, the shipped policy flies the mission."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+from mcap.reader import make_reader
+from rosbags.rosbag2 import Reader
+
+from ds_mission.stand_in_policy import export_stand_in
+from ds_msgs_py.topics import TOPICS
+from ros_helpers import SHIPPED, bag_flight, env_flight, run_script
+
+MISSION = ["--seed", "3", "--options", json.dumps({"state": {"z": 30.0}})]  # ~530 decisions with the stand-in
+
+
+@pytest.fixture(scope="module")
+def stand_in(tmp_path_factory):
+    return export_stand_in(tmp_path_factory.mktemp("policy") / "stand_in.pt")
+
+
+def run_stack(args: list[str], timeout: float = 150.0):
+    proc = run_script(["scripts/run_stack.py", "--quiet", "--json", *map(str, args)], timeout)
+    lines = proc.stdout.strip().splitlines()
+    result = json.loads(lines[-1]) if lines and lines[-1].startswith("{") else None
+    return proc, result
+
+
+@pytest.fixture(scope="module")
+def process_flight(stand_in, tmp_path_factory):
+    """One lockstep flight, every node its own process, recorded."""
+    out = tmp_path_factory.mktemp("run")
+    proc, result = run_stack(["--policy", stand_in, *MISSION, "--out", out])
+    assert result is not None, proc.stdout
+    return result, out / "bag"
+
+
+def assert_same_flight(bag, env) -> None:
+    ros = bag_flight(bag)
+    steps = ros.state_vector[:, 9]
+    assert np.array_equal(steps, np.arange(len(steps))), "state messages lost or reordered"
+    decision_states = ros.state_vector[4::4, :6]
+    assert len(decision_states) == env.decisions
+    assert np.array_equal(decision_states, env.states), "trajectory differs from the env's"
+    assert np.array_equal(ros.observations, env.observations.astype(np.float64)), "observations differ"
+    final = ros.mission_status[-1]
+    assert final["outcome"] == env.outcome and int(final["decisions"]) == env.decisions
+    if env.outcome == "crash":
+        assert final["reason"] == env.crash_reason
+
+
+def test_ros_flight_equals_env_flight_bit_for_bit(process_flight, stand_in):
+    result, bag = process_flight
+    env = env_flight(stand_in, 3, {"state": {"z": 30.0}})
+    assert result["outcome"] == env.outcome
+    assert_same_flight(bag, env)
+
+
+def test_bag_holds_every_topic_at_its_rate_and_opens_with_both_readers(process_flight):
+    result, bag = process_flight
+    ros = bag_flight(bag)
+    decisions = result["decisions"]
+    assert set(ros.counts) == {name for name, spec in TOPICS.items() if spec.publisher != "recorder"}
+    for topic in ("/clock", "/ds/state", "/ds/state_vector", "/ds/wind", "/ds/wind_gradient"):
+        assert ros.counts[topic] == 4 * decisions + 1, topic  # the reset state, then k = 4 per decision
+    for topic in ("/ds/observation", "/ds/action", "/ds/policy_latency"):
+        assert ros.counts[topic] == decisions + 1, topic  # the last observation is the final state's
+    total = sum(ros.counts.values())
+    with Reader(bag) as reader:
+        assert reader.message_count == total
+    with open(next(bag.glob("*.mcap")), "rb") as f:
+        reader = make_reader(f)
+        assert reader.get_summary().statistics.message_count == total
+        assert sum(1 for _ in reader.iter_messages(topics=["/ds/action"])) == decisions + 1
+
+
+def test_plot_and_hardware_in_the_loop_compare(process_flight, stand_in, tmp_path):
+    _, bag = process_flight
+    proc = run_script(["scripts/plot_bag.py", bag, "--out", tmp_path / "flight.png"], 120)
+    assert proc.returncode == 0 and (tmp_path / "flight.png").stat().st_size > 10_000, proc.stdout
+    same = run_script(["scripts/compare_policy.py", bag, "--policy", stand_in, "--json"], 120)
+    assert same.returncode == 0, same.stdout
+    report = json.loads(same.stdout.strip().splitlines()[-1])
+    assert report["answered"] == report["decisions"] and report["phi_deg"]["max"] == 0.0
+    other = export_stand_in(tmp_path / "other.pt", bank_deg=5.0, lift_coefficient=1.0, seed=1)
+    differs = run_script(["scripts/compare_policy.py", bag, "--policy", other], 120)
+    assert differs.returncode == 1 and "beyond" in differs.stdout
+
+
+def test_in_process_flight_with_noise_and_moving_target_equals_env(stand_in, tmp_path):
+    options = {"state": {"z": 20.0}, "psi_t_deg": 60.0}
+    proc, result = run_stack(["--policy", stand_in, "--in-process", "--seed", "11", "--options", json.dumps(options),
+                              "--noise", "0.05", "--moving-target", "--out", tmp_path])
+    assert result is not None, proc.stdout
+    env = env_flight(stand_in, 11, options, obs_noise=0.05, moving_target={})
+    assert result["outcome"] == env.outcome
+    assert_same_flight(tmp_path / "bag", env)
+
+
+@pytest.mark.skipif(not SHIPPED.exists(), reason="ds_policy/policies/default.pt is not shipped yet (training)")
+def test_shipped_policy_flies_the_mission(tmp_path):
+    proc, result = run_stack(["--out", tmp_path], timeout=300)
+    assert proc.returncode == 0 and result["outcome"] == "success", proc.stdout
+    ros = bag_flight(tmp_path / "bag")
+    assert ros.counts["/ds/state"] == 4 * result["decisions"] + 1
+    assert ros.counts["/ds/action"] == result["decisions"] + 1
+    with Reader(tmp_path / "bag") as reader:
+        assert reader.message_count == sum(ros.counts.values())
+
+
+@pytest.mark.skipif(SHIPPED.exists(), reason="the shipped policy exists")
+def test_missing_shipped_policy_is_a_clear_error():
+    proc = run_script(["scripts/run_stack.py", "--no-record"], 60)
+    assert proc.returncode == 2 and "default.pt does not exist yet" in proc.stdout and "--policy" in proc.stdout
