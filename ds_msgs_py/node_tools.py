@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import os
 import typing
 from typing import Any, Callable, Iterable, TypeVar
 
@@ -21,6 +22,7 @@ from rclpy.parameter import Parameter
 from rclpy.publisher import Publisher
 from rclpy.subscription import Subscription
 
+from ds_msgs_py.ros_env import DISCOVERY_RANGE
 from ds_msgs_py.topics import TOPICS
 
 C = TypeVar("C")
@@ -133,6 +135,8 @@ def run_node(make_node: Callable[[], Node], args: list[str] | None = None) -> in
     rclpy.init(args=args)
     try:
         node = make_node()
+        node.get_logger().info(f"{DISCOVERY_RANGE}={os.environ.get(DISCOVERY_RANGE)}, "
+                               f"ROS_DOMAIN_ID={os.environ.get('ROS_DOMAIN_ID', '0')}")
         executor = SingleThreadedExecutor()
         executor.add_node(node)
         try:

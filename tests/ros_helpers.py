@@ -69,6 +69,7 @@ class BagFlight:
     state_vector: np.ndarray  # (steps + 1, 10) u,theta,psi,x,y,z,phi,CL,t,step
     observations: np.ndarray  # (decisions, n)
     actions: np.ndarray  # (decisions, 2) phi, C_L
+    action_times: np.ndarray  # (decisions,) s, the stamps of the actions
     mission_status: list[dict[str, str]]
     sim_status: list[dict[str, str]]
     policy_status: list[dict[str, str]]
@@ -76,7 +77,7 @@ class BagFlight:
 
 def bag_flight(path: str | Path) -> BagFlight:
     counts: dict[str, int] = {}
-    rows: dict[str, list[Any]] = {k: [] for k in ("sv", "obs", "act", "ms", "ss", "ps")}
+    rows: dict[str, list[Any]] = {k: [] for k in ("sv", "obs", "act", "at", "ms", "ss", "ps")}
     for record in read_bag(path):
         counts[record.topic] = counts.get(record.topic, 0) + 1
         msg = record.decode()
@@ -87,11 +88,12 @@ def bag_flight(path: str | Path) -> BagFlight:
             rows["obs"].append(np.asarray(msg.position))
         elif record.topic == "/ds/action":
             rows["act"].append([msg.vector.x, msg.vector.y])
+            rows["at"].append(msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9)
         elif record.topic in ("/ds/mission_status", "/ds/sim_status", "/ds/policy_status"):
             key = {"/ds/mission_status": "ms", "/ds/sim_status": "ss", "/ds/policy_status": "ps"}[record.topic]
             rows[key].append({kv.key: kv.value for kv in msg.values})
     return BagFlight(counts, np.array(rows["sv"]), np.array(rows["obs"]), np.array(rows["act"]),
-                     rows["ms"], rows["ss"], rows["ps"])
+                     np.array(rows["at"]), rows["ms"], rows["ss"], rows["ps"])
 
 
 def run_script(args: list[str], timeout: float, env: dict[str, str] | None = None) -> subprocess.CompletedProcess:
@@ -155,3 +157,11 @@ class StackDriver:
         finally:
             rclpy.try_shutdown()
             self.group.stop()
+
+
+def clean_dds_shm() -> None:
+    """Remove the Fast DDS shared-memory segments that SIGKILLed processes left behind
+    (``fastdds shm clean`` only touches segments no live process holds)."""
+    tool = Path(sys.prefix) / "tools" / "fastdds" / "fastdds.py"
+    if tool.exists():
+        subprocess.run([sys.executable, str(tool), "shm", "clean"], capture_output=True, timeout=60)
