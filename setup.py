@@ -33,6 +33,12 @@ setup(
     ],
     extras_require={"test": ["pytest>=8"]},
     entry_points={
-        "console_scripts": [],
+        "console_scripts": [
+            "ds-sim-node = ds_sim.sim_node:main",
+            "ds-observation-node = ds_policy.observation_node:main",
+            "ds-policy-node = ds_policy.policy_node:main",
+            "ds-mission-node = ds_mission.mission_node:main",
+            "ds-recorder = ds_mission.recorder:main",
+        ],
     },
 )
