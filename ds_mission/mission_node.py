@@ -27,10 +27,9 @@ from pathlib import Path
 from typing import Any
 
 from diagnostic_msgs.msg import DiagnosticStatus
-from rclpy.node import Node
 
 from ds_mission.judge import MissionJudge, Verdict
-from ds_msgs_py.node_tools import declare_config, publisher, run_node, subscription
+from ds_msgs_py.node_tools import StackNode, declare_config, publisher, run_node, subscription
 from ds_msgs_py.topics import (
     MISSION_STATUS_NAME,
     RUNNING,
@@ -84,11 +83,11 @@ class MissionPlan:
             raise ValueError(f"unreadable mission ({cfg.mission_file or 'parameters'}): {exc}") from None
 
 
-class MissionNode(Node):
+class MissionNode(StackNode):
     """Publishes the mission and referees it; see the module docstring."""
 
     def __init__(self, **node_kwargs) -> None:
-        super().__init__("ds_mission", start_parameter_services=False, **node_kwargs)
+        super().__init__("ds_mission", **node_kwargs)
         self.cfg = declare_config(self, MissionConfig)
         try:
             plan = MissionPlan.from_node_config(self.cfg)

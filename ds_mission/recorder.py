@@ -20,12 +20,11 @@ import time
 from dataclasses import dataclass
 from pathlib import Path
 
-from rclpy.node import Node
 
 from ds_mission.bag import DEFAULT_CHUNK_BYTES, BagWriter
 from diagnostic_msgs.msg import DiagnosticStatus
 
-from ds_msgs_py.node_tools import declare_config, publisher, run_node, subscription
+from ds_msgs_py.node_tools import StackNode, declare_config, publisher, run_node, subscription
 from ds_msgs_py.topics import RECORDER, RECORDER_STATUS_NAME, TOPICS, Status, pack_status
 
 
@@ -43,11 +42,11 @@ def default_bag_path() -> Path:
     return Path("runs") / "bags" / time.strftime("flight_%Y%m%d_%H%M%S")
 
 
-class RecorderNode(Node):
+class RecorderNode(StackNode):
     """Raw subscriptions -> :class:`BagWriter`; see the module docstring."""
 
     def __init__(self, **node_kwargs) -> None:
-        super().__init__("ds_recorder", start_parameter_services=False, **node_kwargs)
+        super().__init__("ds_recorder", **node_kwargs)
         self.cfg = declare_config(self, RecorderConfig)
         names = self.cfg.topics or tuple(n for n, spec in TOPICS.items() if spec.publisher != RECORDER)
         unknown = [n for n in names if n not in TOPICS]

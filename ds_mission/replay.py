@@ -17,11 +17,10 @@ import time
 from typing import Any
 
 import numpy as np
-from rclpy.node import Node
 from rclpy.publisher import Publisher
 
 from ds_mission.bag import BagRecord
-from ds_msgs_py.node_tools import publisher, subscription
+from ds_msgs_py.node_tools import StackNode, publisher, subscription
 from ds_msgs_py.topics import STREAM_QOS, TOPICS, stamp_ns
 
 
@@ -31,11 +30,11 @@ def message_class(type_name: str) -> type:
     return getattr(importlib.import_module(f"{package}.msg"), name)
 
 
-class BagPlayer(Node):
+class BagPlayer(StackNode):
     """Publishes ``records`` (in log-time order) with their recorded timing / ``rate``."""
 
     def __init__(self, records: list[BagRecord], rate: float | None, wait_for_subscribers: int = 0) -> None:
-        super().__init__("ds_replay", start_parameter_services=False)
+        super().__init__("ds_replay")
         self.records = records
         self.rate = rate
         self.pubs: dict[str, Publisher] = {}
@@ -71,23 +70,24 @@ class BagPlayer(Node):
         return self.index >= len(self.records)
 
 
-class ObservationFeeder(Node):
+class ObservationFeeder(StackNode):
     """Sends recorded ``/ds/observation`` messages one by one and records each ``/ds/action``."""
 
     def __init__(self, observations: list[Any], answer_timeout: float) -> None:
-        super().__init__("ds_observation_feeder", start_parameter_services=False)
+        super().__init__("ds_observation_feeder")
         self.observations = observations  # rclpy JointState messages
         self.answer_timeout = answer_timeout
         self.pub = publisher(self, "/ds/observation")
         subscription(self, "/ds/action", self._on_action)
         self.actions = np.full((len(observations), 2), np.nan)
+        self.round_trips: list[float] = []  # s, observation published -> its action received
         self.index = 0
         self.sent_at = 0.0
         self.create_timer(0.005, self._tick)
 
     def _send(self) -> None:
-        self.pub.publish(self.observations[self.index])
         self.sent_at = time.monotonic()
+        self.pub.publish(self.observations[self.index])
 
     def _tick(self) -> None:
         """Start once the policy matched; skip an observation the policy did not answer in time."""
@@ -103,6 +103,7 @@ class ObservationFeeder(Node):
     def _on_action(self, msg) -> None:
         if self.finished() or stamp_ns(msg.header.stamp) != stamp_ns(self.observations[self.index].header.stamp):
             return
+        self.round_trips.append(time.monotonic() - self.sent_at)
         self.actions[self.index] = (msg.vector.x, msg.vector.y)
         self.index += 1
         if not self.finished():

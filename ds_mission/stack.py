@@ -27,7 +27,7 @@ from rclpy.node import Node
 
 from ds_mission.mission_node import MissionConfig, MissionNode
 from ds_mission.recorder import RecorderConfig, RecorderNode
-from ds_msgs_py.node_tools import config_arguments, config_overrides, spin_until, subscription
+from ds_msgs_py.node_tools import StackNode, config_arguments, config_overrides, spin_until, subscription
 from ds_msgs_py.topics import (
     CORE_ROLES,
     MISSION,
@@ -142,11 +142,11 @@ class FlightResult:
         return out
 
 
-class Monitor(Node):
+class Monitor(StackNode):
     """Watches ``/ds/mission_status`` and ``/ds/sim_status`` for progress and the outcome."""
 
     def __init__(self, progress: Callable[[Status], None] | None, expect_recorder: bool) -> None:
-        super().__init__("ds_stack_monitor", start_parameter_services=False)
+        super().__init__("ds_stack_monitor")
         self.expect_recorder = expect_recorder
         self.mission: Status | None = None
         self.sim: Status | None = None

@@ -72,6 +72,18 @@ def config_arguments(config: Any) -> list[str]:
     return args
 
 
+class StackNode(Node):
+    """A lean node of the stack: no parameter services unless asked for (the policy node needs
+    them to swap checkpoints), no type-description service. Every service is one more entity the
+    executor rebuilds its wait set with on each wake-up."""
+
+    def __init__(self, name: str, parameter_services: bool = False, **node_kwargs: Any) -> None:
+        overrides = [*(node_kwargs.pop("parameter_overrides", None) or []),
+                     Parameter("start_type_description_service", value=False)]
+        super().__init__(name, start_parameter_services=parameter_services, parameter_overrides=overrides,
+                         **node_kwargs)
+
+
 def publisher(node: Node, name: str) -> Publisher:
     """A publisher on the stack topic ``name`` with the topic's type and QoS.
 
@@ -114,6 +126,35 @@ class StartGate:
         if not self.open:
             self.open = not self.missing()
         return self.open
+
+
+class GatedPublisher:
+    """A stack publisher that holds its first messages until the topic's subscribers of the stack
+    matched (retrying on a short timer that is removed once they have), then publishes directly."""
+
+    def __init__(self, node: Node, name: str, roles: Iterable[str]) -> None:
+        self.node = node
+        self.pub = publisher(node, name)
+        self.gate = StartGate({name: self.pub}, roles)
+        self.held: list[Any] = []
+        self._retry = None
+
+    def publish(self, msg: Any) -> None:
+        if self.gate.check():
+            self.pub.publish(msg)
+            return
+        self.held.append(msg)
+        if self._retry is None:
+            self._retry = self.node.create_timer(0.005, self._flush)
+
+    def _flush(self) -> None:
+        if not self.gate.check():
+            return
+        for msg in self.held:
+            self.pub.publish(msg)
+        self.held.clear()
+        self.node.destroy_timer(self._retry)
+        self._retry = None
 
 
 def spin_until(executor: SingleThreadedExecutor, done: Callable[[], bool], timeout_sec: float = 0.05) -> None:

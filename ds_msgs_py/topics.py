@@ -141,8 +141,9 @@ def pack_clock(seconds: float) -> Clock:
 
 
 def _finite(topic: str, what: str, values: Any) -> None:
-    if not np.all(np.isfinite(values)):
-        raise MessageError(f"{topic}: {what} must be finite, got {np.asarray(values).tolist()}")
+    """Raise unless every value is finite (a plain loop: these are a handful of floats per message)."""
+    if not all(map(math.isfinite, values)):
+        raise MessageError(f"{topic}: {what} must be finite, got {[float(v) for v in values]}")
 
 
 # --------------------------------------------------------------------------- state

@@ -17,15 +17,15 @@ from __future__ import annotations
 
 import ds_msgs_py  # noqa: F401  (loopback discovery before rclpy loads)
 
+from collections import deque
 from dataclasses import dataclass
 
 import numpy as np
-from rclpy.node import Node
 
-from ds_msgs_py.node_tools import StartGate, declare_config, publisher, run_node, subscription
+from ds_msgs_py.node_tools import GatedPublisher, StackNode, declare_config, run_node, subscription
 from ds_msgs_py.topics import (
     CORE_ROLES,
-    TOPICS,
+    STATE_LABELS,
     Mission,
     MessageError,
     Observation,
@@ -86,11 +86,11 @@ class ObservationBuilder:
         return Observation(to_stamp(sample.time), self.spec.name, self.spec.features, obs[0])
 
 
-class ObservationNode(Node):
+class ObservationNode(StackNode):
     """Joins the three per-step streams by stamp and publishes an observation per decision."""
 
     def __init__(self, **node_kwargs) -> None:
-        super().__init__("ds_observation", start_parameter_services=False, **node_kwargs)
+        super().__init__("ds_observation", **node_kwargs)
         self.cfg = declare_config(self, ObservationConfig)
         try:
             path = resolve_policy_path(self.cfg.policy)
@@ -98,15 +98,13 @@ class ObservationNode(Node):
         except PolicyFileError as exc:
             raise SystemExit(f"ds_observation: {exc}") from None
         self.get_logger().info(f"observation {self.spec.name} ({self.spec.size} inputs) from {path}")
-        self.pub = publisher(self, "/ds/observation")
-        self.gate = StartGate({"/ds/observation": self.pub}, self.cfg.roles)
+        self.pub = GatedPublisher(self, "/ds/observation", self.cfg.roles)
         self.builder: ObservationBuilder | None = None
-        self.readings: dict[int, dict[str, object]] = {}
-        self.unsent: list[Observation] = []
+        self.readings: dict[int, dict[str, object]] = {}  # stamp ns -> the step's packed readings
+        self.skipped: deque[int] = deque(maxlen=_PENDING_LIMIT)  # stamps of steps that start no decision
         for name, handler in (("/ds/state_vector", self._on_state), ("/ds/wind", self._on_wind),
                               ("/ds/wind_gradient", self._on_gradient), ("/ds/mission", self._on_mission)):
             subscription(self, name, handler)
-        self.create_timer(0.01, self._flush)
 
     def _on_mission(self, msg) -> None:
         if self.builder is None:
@@ -118,52 +116,45 @@ class ObservationNode(Node):
             for key in sorted(self.readings):
                 self._try_build(key)
 
-    def _store(self, key: int, kind: str, value: object) -> None:
+    def _store(self, key: int, kind: str, msg: object) -> None:
+        """Keep a step's reading (still packed: only decision steps get unpacked)."""
+        if key in self.skipped:
+            return
         entry = self.readings.setdefault(key, {})
-        entry[kind] = value
+        entry[kind] = msg
         if len(entry) == 3:
             self._try_build(key)
         if len(self.readings) > _PENDING_LIMIT:
             del self.readings[min(self.readings)]
 
     def _on_state(self, msg) -> None:
-        try:
-            sample = unpack_state_vector(msg, require_finite=False)
-        except MessageError as exc:
-            self.get_logger().error(str(exc))
+        key = stamp_ns(to_stamp(msg.data[8])) if len(msg.data) == len(STATE_LABELS) else -1
+        if self.builder is not None and key >= 0 and msg.data[9] % self.builder.k:
+            self.readings.pop(key, None)  # not a decision step: drop its wind readings too
+            self.skipped.append(key)
             return
-        self._store(stamp_ns(to_stamp(sample.time)), "state", sample)
+        self._store(key, "state", msg)
 
     def _on_wind(self, msg) -> None:
-        self._on_vector(msg, "wind", "/ds/wind")
+        self._store(stamp_ns(msg.header.stamp), "wind", msg)
 
     def _on_gradient(self, msg) -> None:
-        self._on_vector(msg, "gradient", "/ds/wind_gradient")
-
-    def _on_vector(self, msg, kind: str, topic: str) -> None:
-        try:
-            value = unpack_horizontal(msg, topic)
-        except MessageError as exc:
-            self.get_logger().error(str(exc))
-            return
-        self._store(stamp_ns(msg.header.stamp), kind, value)
+        self._store(stamp_ns(msg.header.stamp), "gradient", msg)
 
     def _try_build(self, key: int) -> None:
         entry = self.readings.get(key)
         if self.builder is None or entry is None or len(entry) < 3:
             return
         del self.readings[key]
-        sample = entry["state"]
-        if sample.step % self.builder.k:
+        try:
+            sample = unpack_state_vector(entry["state"], require_finite=False)
+            wind = unpack_horizontal(entry["wind"], "/ds/wind")
+            gradient = unpack_horizontal(entry["gradient"], "/ds/wind_gradient")
+        except MessageError as exc:
+            self.get_logger().error(f"no observation for t = {key * 1e-9:.3f} s: {exc}")
             return
-        self.unsent.append(self.builder.build(sample, entry["wind"], entry["gradient"]))
-        self._flush()
-
-    def _flush(self) -> None:
-        if self.unsent and self.gate.check():
-            for obs in self.unsent:
-                self.pub.publish(pack_observation(obs))
-            self.unsent.clear()
+        if sample.step % self.builder.k == 0:
+            self.pub.publish(pack_observation(self.builder.build(sample, wind, gradient)))
 
 
 def main(args: list[str] | None = None) -> int:

@@ -27,9 +27,8 @@ import numpy as np
 import torch
 from diagnostic_msgs.msg import DiagnosticStatus
 from rcl_interfaces.msg import SetParametersResult
-from rclpy.node import Node
 
-from ds_msgs_py.node_tools import StartGate, declare_config, publisher, run_node, subscription
+from ds_msgs_py.node_tools import GatedPublisher, StackNode, declare_config, publisher, run_node, subscription
 from ds_msgs_py.topics import (
     CORE_ROLES,
     POLICY_STATUS_NAME,
@@ -97,11 +96,11 @@ def load_any(name_or_path: str) -> LoadedPolicy:
     return load_policy(path)
 
 
-class PolicyNode(Node):
+class PolicyNode(StackNode):
     """TorchScript actor on ``/ds/observation`` -> ``/ds/action``; see the module docstring."""
 
     def __init__(self, **node_kwargs) -> None:
-        super().__init__("ds_policy", **node_kwargs)
+        super().__init__("ds_policy", parameter_services=True, **node_kwargs)
         self.cfg = declare_config(self, PolicyConfig)
         torch.set_num_threads(self.cfg.threads)
         try:
@@ -115,13 +114,10 @@ class PolicyNode(Node):
         self.nonfinite = 0
         self.last_refusal = ""
         self.latencies: list[float] = []  # inference seconds
-        self.pubs = {name: publisher(self, name)
-                     for name in ("/ds/action", "/ds/policy_latency", "/ds/policy_status")}
-        self.gate = StartGate({"/ds/action": self.pubs["/ds/action"]}, self.cfg.roles)
-        self.unanswered: list[tuple] = []  # answers held until the action publisher matched
+        self.action_pub = GatedPublisher(self, "/ds/action", self.cfg.roles)
+        self.pubs = {name: publisher(self, name) for name in ("/ds/policy_latency", "/ds/policy_status")}
         subscription(self, "/ds/observation", self._on_observation)
         self.add_on_set_parameters_callback(self._on_set_parameters)
-        self.create_timer(0.01, self._flush)
         self.get_logger().info(f"flying {self.policy.path} ({self.policy.observation_set}, "
                                f"{self.policy.metadata.get('algorithm')})")
         self._publish_status("loaded")
@@ -144,18 +140,9 @@ class PolicyNode(Node):
                                     "not sent (the simulator holds, then falls back)")
             self._publish_status("non-finite output")
             return
-        self.unanswered.append((obs.stamp, *self.action_map.to_controls(action), inference, received))
-        self._flush()
-
-    def _flush(self) -> None:
-        if not self.unanswered or not self.gate.check():
-            return
-        for stamp, bank, lift, inference, received in self.unanswered:
-            self.pubs["/ds/action"].publish(pack_action(stamp, bank, lift))
-            total = time.perf_counter() - received
-            self.pubs["/ds/policy_latency"].publish(pack_vector(stamp_seconds(stamp), inference, total,
-                                                                frame=""))
-        self.unanswered.clear()
+        self.action_pub.publish(pack_action(obs.stamp, *self.action_map.to_controls(action)))
+        total = time.perf_counter() - received
+        self.pubs["/ds/policy_latency"].publish(pack_vector(stamp_seconds(obs.stamp), inference, total, frame=""))
 
     # ------------------------------------------------------------------ swapping
     def _on_set_parameters(self, params) -> SetParametersResult:

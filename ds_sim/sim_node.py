@@ -32,9 +32,8 @@ from dataclasses import dataclass
 
 import numpy as np
 from diagnostic_msgs.msg import DiagnosticStatus
-from rclpy.node import Node
 
-from ds_msgs_py.node_tools import StartGate, declare_config, publisher, run_node, subscription
+from ds_msgs_py.node_tools import StackNode, StartGate, declare_config, publisher, run_node, subscription
 from ds_msgs_py.topics import (
     CORE_ROLES,
     POLICY,
@@ -80,11 +79,11 @@ class SimConfig:
                 raise ValueError(f"{name} must be > 0, got {getattr(self, name)}")
 
 
-class SimulatorNode(Node):
+class SimulatorNode(StackNode):
     """One episode of :class:`SoaringBatch` driven by ``/ds/action``; see the module docstring."""
 
     def __init__(self, **node_kwargs) -> None:
-        super().__init__("ds_sim", start_parameter_services=False, **node_kwargs)
+        super().__init__("ds_sim", **node_kwargs)
         self.cfg = declare_config(self, SimConfig)
         self.cfg.validate()
         self.pubs = {name: publisher(self, name)
@@ -107,7 +106,7 @@ class SimulatorNode(Node):
         self._created = time.monotonic()
         self._asked_at = 0.0  # wall clock when the current decision's state went out
         self._answer: tuple[int, np.ndarray] | None = None  # newest valid (stamp ns, action)
-        self._watchdog = self.create_timer(0.02, self._check)
+        self._watchdog = self.create_timer(0.05, self._check)
         self._ticker = None
         self._publish_status()
 

@@ -1,0 +1,171 @@
+#!/usr/bin/env python3
+"""Speed of the ROS 2 stack: lockstep real-time factor (separate processes and one process,
+with and without recording), policy inference latency at batch 1, observation-to-action
+latency through DDS (across processes and in one process), deadline misses in realtime mode.
+
+    OMP_NUM_THREADS=1 python benchmarks/stack.py                 # full run (~2 min)
+    OMP_NUM_THREADS=1 python benchmarks/stack.py --quick         # smaller samples (~40 s)
+    python benchmarks/stack.py --policy runs/e1/best.pt --json out/stack_bench.json
+
+Without --policy it flies the shipped policy if there is one, else a stand-in actor (the stack's
+cost does not depend on the weights). Every flight is the same seed-3 glide from 200 m, which no
+policy ends early (a timeout after --decisions decisions).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import ds_msgs_py  # noqa: F401  (loopback discovery before rclpy loads)
+import numpy as np
+import rclpy
+from rclpy.executors import SingleThreadedExecutor
+
+from ds_mission.replay import ObservationFeeder
+from ds_mission.stack import StackConfig, fly
+from ds_mission.stand_in_policy import export_stand_in
+from ds_msgs_py.node_tools import config_arguments, config_overrides, spin_until
+from ds_msgs_py.topics import SIM, Observation, pack_observation, to_stamp
+from ds_policy.policy_file import POLICY_DIR, load_policy
+from ds_policy.policy_node import PolicyConfig, PolicyNode
+from ds_sim.config import make_config
+from ds_sim.env import DynamicSoaringEnv
+
+MISSION = {"state": {"z": 200.0}}
+
+
+def percentiles(seconds: list[float] | np.ndarray) -> dict[str, float]:
+    ms = np.asarray(seconds) * 1e3
+    return {"median_ms": float(np.median(ms)), "p99_ms": float(np.percentile(ms, 99)), "n": int(ms.size)}
+
+
+def lockstep(policy: str, decisions: int, out: Path, in_process: bool, record: bool) -> dict:
+    cfg = StackConfig(policy=policy, seed=3, options=MISSION, env={"max_decisions": decisions}, record=record,
+                      in_process=in_process, out=out / f"lockstep_{'in' if in_process else 'proc'}_{int(record)}")
+    r = fly(cfg)
+    return {"rtf": r.rtf, "decisions": r.decisions, "wall_s": r.wall_s, "outcome": r.outcome,
+            "answer_median_ms": float(r.sim.get("answer_ms_median", "nan")),
+            "answer_p99_ms": float(r.sim.get("answer_ms_p99", "nan"))}
+
+
+def realtime(policy: str, decisions: int, out: Path, rtf: float) -> dict:
+    cfg = StackConfig(policy=policy, mode="realtime", rtf=rtf, seed=3, options=MISSION, record=False,
+                      env={"max_decisions": decisions}, out=out / "realtime")
+    r = fly(cfg)
+    return {"rtf_set": rtf, "rtf_achieved": r.rtf, "decisions": r.decisions,
+            "deadline_misses": int(r.sim["deadline_misses"]), "failsafe_engagements": int(r.sim["failsafe_engagements"]),
+            "answer_median_ms": float(r.sim["answer_ms_median"]), "answer_p99_ms": float(r.sim["answer_ms_p99"])}
+
+
+def observations(policy_path: str, n: int) -> list:
+    """``n`` realistic observation messages (an env flight of the policy, repeated)."""
+    policy = load_policy(policy_path)
+    env = DynamicSoaringEnv(make_config(observation_set=policy.observation_set))
+    obs, _ = env.reset(seed=3, options=MISSION)
+    msgs = []
+    for i in range(n):
+        msgs.append(pack_observation(Observation(to_stamp(i * 0.059), policy.observation_set,
+                                                 tuple(policy.metadata["observation"]["features"]), obs)))
+        obs, *_ = env.step(policy(obs[None])[0])
+    return msgs
+
+
+def inference(policy_path: str, n: int) -> dict:
+    policy = load_policy(policy_path)
+    obs = np.asarray(observations(policy_path, 1)[0].position, dtype=np.float32)[None]
+    for _ in range(50):
+        policy(obs)
+    times = []
+    for _ in range(n):
+        t0 = time.perf_counter()
+        policy(obs)
+        times.append(time.perf_counter() - t0)
+    return percentiles(times)
+
+
+def obs_to_action(policy_path: str, n: int, separate: bool) -> dict:
+    """Round trip observation -> policy node -> action, one observation in flight at a time."""
+    msgs = observations(policy_path, n + 50)
+    config = PolicyConfig(policy=policy_path, roles=(SIM,))  # the probe listens where the simulator would
+    proc = None
+    rclpy.init()
+    try:
+        executor = SingleThreadedExecutor()
+        nodes = []
+        if separate:
+            proc = subprocess.Popen([sys.executable, "-m", "ds_policy.policy_node", *config_arguments(config)],
+                                    stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+        else:
+            nodes.append(PolicyNode(parameter_overrides=config_overrides(config)))
+        feeder = ObservationFeeder(msgs, answer_timeout=5.0)
+        nodes.append(feeder)
+        for node in nodes:
+            executor.add_node(node)
+        spin_until(executor, feeder.finished, timeout_sec=0.01)
+        result = percentiles(feeder.round_trips[50:])  # the first answers include matching
+        for node in nodes:
+            node.destroy_node()
+    finally:
+        rclpy.try_shutdown()
+        if proc is not None:
+            proc.terminate()
+            try:
+                proc.wait(timeout=10)
+            except subprocess.TimeoutExpired:
+                proc.kill()
+    return result
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--policy", help="policy file (default: shipped, else a stand-in actor)")
+    p.add_argument("--decisions", type=int, default=1000, help="decisions per lockstep flight")
+    p.add_argument("--realtime-decisions", type=int, default=300, help="decisions of the RTF-1 flight (x 59 ms)")
+    p.add_argument("--samples", type=int, default=2000, help="latency samples")
+    p.add_argument("--quick", action="store_true", help="300 decisions, 100 realtime decisions, 500 samples")
+    p.add_argument("--json", type=Path, help="also write the figures here")
+    args = p.parse_args(argv)
+    if args.quick:
+        args.decisions, args.realtime_decisions, args.samples = 300, 100, 500
+    out = Path(tempfile.mkdtemp(prefix="ds_stack_bench_"))
+    if args.policy:
+        policy = args.policy
+    elif (POLICY_DIR / "default.pt").exists():
+        policy = str(POLICY_DIR / "default.pt")
+    else:
+        policy = str(export_stand_in(out / "stand_in.pt"))
+    print(f"policy {policy}; flights of {args.decisions} decisions; runs in {out}", flush=True)
+    figures: dict = {"policy": policy, "command": " ".join(["benchmarks/stack.py", *(argv or sys.argv[1:])])}
+    figures["inference_batch1"] = inference(policy, args.samples * 5)
+    print(f"inference, batch 1:            median {figures['inference_batch1']['median_ms'] * 1e3:7.1f} us, "
+          f"p99 {figures['inference_batch1']['p99_ms'] * 1e3:7.1f} us", flush=True)
+    for key, separate in (("obs_to_action_processes", True), ("obs_to_action_one_process", False)):
+        figures[key] = obs_to_action(policy, args.samples, separate)
+        print(f"observation -> action ({'2 processes' if separate else '1 process  '}): median "
+              f"{figures[key]['median_ms']:6.3f} ms, p99 {figures[key]['p99_ms']:6.3f} ms", flush=True)
+    for in_process in (False, True):
+        for record in (False, True):
+            key = f"lockstep_{'one_process' if in_process else 'processes'}{'_recording' if record else ''}"
+            figures[key] = lockstep(policy, args.decisions, out, in_process, record)
+            f = figures[key]
+            print(f"lockstep, {'one process ' if in_process else '5 processes'}{', recording' if record else '           '}: "
+                  f"RTF {f['rtf']:5.1f}x  (state -> action median {f['answer_median_ms']:.2f} ms, "
+                  f"p99 {f['answer_p99_ms']:.2f} ms)", flush=True)
+    figures["realtime_rtf1"] = rt = realtime(policy, args.realtime_decisions, out, 1.0)
+    print(f"realtime at RTF 1, {rt['decisions']} decisions: {rt['deadline_misses']} deadline misses, "
+          f"{rt['failsafe_engagements']} failsafe engagements (state -> action median {rt['answer_median_ms']:.2f} ms,"
+          f" p99 {rt['answer_p99_ms']:.2f} ms)", flush=True)
+    if args.json:
+        args.json.parent.mkdir(parents=True, exist_ok=True)
+        args.json.write_text(json.dumps(figures, indent=1))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
