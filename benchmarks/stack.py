@@ -3,7 +3,7 @@
 with and without recording), policy inference latency at batch 1, observation-to-action
 latency through DDS (across processes and in one process), deadline misses in realtime mode.
 
-    OMP_NUM_THREADS=1 python benchmarks/stack.py                 # full run (~2 min)
+    OMP_NUM_THREADS=1 python benchmarks/stack.py                 # full run (~4 min)
     OMP_NUM_THREADS=1 python benchmarks/stack.py --quick         # smaller samples (~40 s)
     python benchmarks/stack.py --policy runs/e1/best.pt --json out/stack_bench.json
 
@@ -45,13 +45,19 @@ def percentiles(seconds: list[float] | np.ndarray) -> dict[str, float]:
     return {"median_ms": float(np.median(ms)), "p99_ms": float(np.percentile(ms, 99)), "n": int(ms.size)}
 
 
-def lockstep(policy: str, decisions: int, out: Path, in_process: bool, record: bool) -> dict:
-    cfg = StackConfig(policy=policy, seed=3, options=MISSION, env={"max_decisions": decisions}, record=record,
-                      in_process=in_process, out=out / f"lockstep_{'in' if in_process else 'proc'}_{int(record)}")
-    r = fly(cfg)
-    return {"rtf": r.rtf, "decisions": r.decisions, "wall_s": r.wall_s, "outcome": r.outcome,
-            "answer_median_ms": float(r.sim.get("answer_ms_median", "nan")),
-            "answer_p99_ms": float(r.sim.get("answer_ms_p99", "nan"))}
+def lockstep(policy: str, decisions: int, out: Path, in_process: bool, record: bool, repeat: int) -> dict:
+    """``repeat`` flights; the figures of the median one (by RTF) and the best RTF."""
+    runs = []
+    for i in range(repeat):
+        cfg = StackConfig(policy=policy, seed=3, options=MISSION, env={"max_decisions": decisions}, record=record,
+                          in_process=in_process,
+                          out=out / f"lockstep_{'in' if in_process else 'proc'}_{int(record)}_{i}")
+        r = fly(cfg)
+        runs.append({"rtf": r.rtf, "decisions": r.decisions, "wall_s": r.wall_s, "outcome": r.outcome,
+                     "answer_median_ms": float(r.sim.get("answer_ms_median", "nan")),
+                     "answer_p99_ms": float(r.sim.get("answer_ms_p99", "nan"))})
+    runs.sort(key=lambda run: run["rtf"])
+    return {**runs[len(runs) // 2], "rtf_best": runs[-1]["rtf"], "rtf_all": [run["rtf"] for run in runs]}
 
 
 def realtime(policy: str, decisions: int, out: Path, rtf: float) -> dict:
@@ -128,11 +134,12 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--decisions", type=int, default=1000, help="decisions per lockstep flight")
     p.add_argument("--realtime-decisions", type=int, default=300, help="decisions of the RTF-1 flight (x 59 ms)")
     p.add_argument("--samples", type=int, default=2000, help="latency samples")
-    p.add_argument("--quick", action="store_true", help="300 decisions, 100 realtime decisions, 500 samples")
+    p.add_argument("--repeat", type=int, default=3, help="lockstep flights per configuration (median reported)")
+    p.add_argument("--quick", action="store_true", help="300 decisions, 100 realtime decisions, 500 samples, 1 repeat")
     p.add_argument("--json", type=Path, help="also write the figures here")
     args = p.parse_args(argv)
     if args.quick:
-        args.decisions, args.realtime_decisions, args.samples = 300, 100, 500
+        args.decisions, args.realtime_decisions, args.samples, args.repeat = 300, 100, 500, 1
     out = Path(tempfile.mkdtemp(prefix="ds_stack_bench_"))
     if args.policy:
         policy = args.policy
@@ -152,11 +159,10 @@ def main(argv: list[str] | None = None) -> int:
     for in_process in (False, True):
         for record in (False, True):
             key = f"lockstep_{'one_process' if in_process else 'processes'}{'_recording' if record else ''}"
-            figures[key] = lockstep(policy, args.decisions, out, in_process, record)
-            f = figures[key]
+            figures[key] = f = lockstep(policy, args.decisions, out, in_process, record, args.repeat)
             print(f"lockstep, {'one process ' if in_process else '5 processes'}{', recording' if record else '           '}: "
-                  f"RTF {f['rtf']:5.1f}x  (state -> action median {f['answer_median_ms']:.2f} ms, "
-                  f"p99 {f['answer_p99_ms']:.2f} ms)", flush=True)
+                  f"RTF {f['rtf']:5.1f}x median, {f['rtf_best']:5.1f}x best of {args.repeat}  (state -> action "
+                  f"median {f['answer_median_ms']:.2f} ms, p99 {f['answer_p99_ms']:.2f} ms)", flush=True)
     figures["realtime_rtf1"] = rt = realtime(policy, args.realtime_decisions, out, 1.0)
     print(f"realtime at RTF 1, {rt['decisions']} decisions: {rt['deadline_misses']} deadline misses, "
           f"{rt['failsafe_engagements']} failsafe engagements (state -> action median {rt['answer_median_ms']:.2f} ms,"

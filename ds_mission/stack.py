@@ -151,6 +151,7 @@ class Monitor(StackNode):
         self.mission: Status | None = None
         self.sim: Status | None = None
         self.recorder: Status | None = None
+        self.recorder_quiet = False  # the last two recorder statuses counted the same
         self.flying_since: float | None = None
         self.ended_at: float | None = None
         self.progress = progress
@@ -171,19 +172,23 @@ class Monitor(StackNode):
             self.flying_since = time.monotonic()
 
     def _on_recorder(self, msg) -> None:
-        self.recorder = unpack_status(msg, RECORDER_STATUS_NAME, ("path",))
+        status = unpack_status(msg, RECORDER_STATUS_NAME, ("path",))
+        self.recorder_quiet = self.recorder is not None and status.values == self.recorder.values
+        self.recorder = status
 
     @property
     def done(self) -> bool:
         return self.ended_at is not None
 
     def settled(self) -> bool:
-        """The simulator reported its end and the recorder (if any) has every state on record."""
+        """The simulator reported its end and the recorder (if any) has every state on record and
+        took nothing new over its last flush period (the final observation and action included)."""
         if self.sim is None or self.sim.values["phase"] not in ("ended", "aborted"):
             return False
         if self.recorder is None:
             return not self.expect_recorder
-        return int(self.recorder.values.get("/ds/state_vector", 0)) >= int(self.sim.values["steps"]) + 1
+        states = int(self.recorder.values.get("/ds/state_vector", 0))
+        return self.recorder_quiet and states >= int(self.sim.values["steps"]) + 1
 
 
 def _result(monitor: Monitor, stack: StackConfig, started: float, reason: str = "") -> FlightResult:

@@ -17,7 +17,6 @@ from __future__ import annotations
 
 import ds_msgs_py  # noqa: F401  (loopback discovery before rclpy loads)
 
-from collections import deque
 from dataclasses import dataclass
 
 import numpy as np
@@ -101,7 +100,6 @@ class ObservationNode(StackNode):
         self.pub = GatedPublisher(self, "/ds/observation", self.cfg.roles)
         self.builder: ObservationBuilder | None = None
         self.readings: dict[int, dict[str, object]] = {}  # stamp ns -> the step's packed readings
-        self.skipped: deque[int] = deque(maxlen=_PENDING_LIMIT)  # stamps of steps that start no decision
         for name, handler in (("/ds/state_vector", self._on_state), ("/ds/wind", self._on_wind),
                               ("/ds/wind_gradient", self._on_gradient), ("/ds/mission", self._on_mission)):
             subscription(self, name, handler)
@@ -118,8 +116,6 @@ class ObservationNode(StackNode):
 
     def _store(self, key: int, kind: str, msg: object) -> None:
         """Keep a step's reading (still packed: only decision steps get unpacked)."""
-        if key in self.skipped:
-            return
         entry = self.readings.setdefault(key, {})
         entry[kind] = msg
         if len(entry) == 3:
@@ -128,12 +124,12 @@ class ObservationNode(StackNode):
             del self.readings[min(self.readings)]
 
     def _on_state(self, msg) -> None:
-        key = stamp_ns(to_stamp(msg.data[8])) if len(msg.data) == len(STATE_LABELS) else -1
-        if self.builder is not None and key >= 0 and msg.data[9] % self.builder.k:
-            self.readings.pop(key, None)  # not a decision step: drop its wind readings too
-            self.skipped.append(key)
+        if len(msg.data) != len(STATE_LABELS):
+            self.get_logger().error(f"/ds/state_vector: expected {len(STATE_LABELS)} values, got {len(msg.data)}")
             return
-        self._store(key, "state", msg)
+        if self.builder is not None and msg.data[9] % self.builder.k:
+            return  # starts no decision (its wind readings go once a later decision is built)
+        self._store(stamp_ns(to_stamp(msg.data[8])), "state", msg)
 
     def _on_wind(self, msg) -> None:
         self._store(stamp_ns(msg.header.stamp), "wind", msg)
@@ -153,6 +149,8 @@ class ObservationNode(StackNode):
         except MessageError as exc:
             self.get_logger().error(f"no observation for t = {key * 1e-9:.3f} s: {exc}")
             return
+        for older in [k for k in self.readings if k < key]:
+            del self.readings[older]
         if sample.step % self.builder.k == 0:
             self.pub.publish(pack_observation(self.builder.build(sample, wind, gradient)))
 

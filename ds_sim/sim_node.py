@@ -251,11 +251,13 @@ class SimulatorNode(StackNode):
         t = float(b.time[0])
         sample = StateSample(b.state[:, 0], float(b.bank[0]), float(b.lift_coefficient[0]), t, self.step)
         w = b.wind
-        self.pubs["/clock"].publish(pack_clock(t))
-        self.pubs["/ds/state"].publish(pack_odometry(sample))
-        self.pubs["/ds/wind"].publish(pack_vector(t, w.wx[0], w.wy[0]))
-        self.pubs["/ds/wind_gradient"].publish(pack_vector(t, w.dz_x[0], w.dz_y[0]))
-        self.pubs["/ds/state_vector"].publish(pack_state_vector(sample))
+        for name, pack in (("/clock", lambda: pack_clock(t)), ("/ds/state", lambda: pack_odometry(sample)),
+                           ("/ds/wind", lambda: pack_vector(t, w.wx[0], w.wy[0])),
+                           ("/ds/wind_gradient", lambda: pack_vector(t, w.dz_x[0], w.dz_y[0])),
+                           ("/ds/state_vector", lambda: pack_state_vector(sample))):
+            pub = self.pubs[name]
+            if pub.get_subscription_count():  # nobody listening (e.g. no recorder): skip building and serialising
+                pub.publish(pack())
 
     # ------------------------------------------------------------------ ending
     def _abort(self, reason: str) -> None:
