@@ -11,7 +11,7 @@ setup(
     license="Apache-2.0",
     python_requires=">=3.10",
     packages=PACKAGES,
-    package_data={"ds_policy": ["policies/*.pt", "policies/*.json", "policies/*.md"]},
+    package_data={"ds_policy": ["policies/*.pt", "policies/*.json", "policies/*.md", "policies/*_report/*"]},
     data_files=[
         *[("share/ament_index/resource_index/packages", [f"resource/{p}"]) for p in PACKAGES],
         ("share/soaring_autopilot", ["package.xml"]),

@@ -95,6 +95,7 @@ class TrainingRun:
         self.dir = run_dir
         self.dir.mkdir(parents=True, exist_ok=True)
         self.command = command
+        self.stages: list[dict[str, Any]] = [{"command": command, "run_dir": str(run_dir)}]
         self.test_config = test_env_config(config.env)
         self.spec = observation_spec(self.test_config)
         self.log_path = self.dir / "log.csv"
@@ -180,6 +181,7 @@ class TrainingRun:
             "reward_weights": self.test_config.weights.__dict__,
             "env_config": self.test_config.to_dict(),
             "training": {"steps": step, "wall_time_s": round(self.elapsed, 1), "command": self.command,
+                         "stages": self.stages,
                          "config": self.cfg.to_dict(), "evaluations": self.evaluations[-50:]},
             "evaluation": {"selection_seed": self.cfg.eval_seed, "episodes": self.cfg.eval_episodes, **evaluation},
         })
@@ -187,12 +189,16 @@ class TrainingRun:
     def save_checkpoint(self, payload: dict[str, Any]) -> None:
         payload = {**payload, "config": self.cfg.to_dict(), "elapsed": self.elapsed, "best_sr": self.best_sr,
                    "best_step": self.best_step, "evaluations": self.evaluations, "recent": list(self.recent),
-                   "torch_rng": torch.get_rng_state()}
+                   "torch_rng": torch.get_rng_state(), "stages": self.stages}
         tmp = self.dir / "last.ckpt.tmp"
         torch.save(payload, tmp)
         tmp.replace(self.dir / "last.ckpt")
 
     def restore(self, payload: dict[str, Any]) -> None:
+        """Continue a run (``--resume``) or a previous stage (``--init-from``, whose stage list
+        this run's command extends)."""
+        saved = payload.get("stages", [])
+        self.stages = saved if saved and saved[-1]["run_dir"] == str(self.dir) else [*saved, self.stages[-1]]
         self.elapsed_before = payload["elapsed"]
         self.started = time.time()
         self.best_sr, self.best_step = payload["best_sr"], payload["best_step"]

@@ -1,0 +1,88 @@
+"""A shipped policy's card: how it was trained and how it does, as Markdown and JSON.
+
+    python -m ds_policy.policy_card ds_policy/policies/default.pt --report DIR --out ds_policy/policies/default
+
+``DIR`` is the output of ``python -m ds_mission.evaluate --policy <file> --suite test --out DIR``.
+The card quotes the policy's own metadata (training command, stages, steps, wall time, the
+selection evaluations during training) and the test report's headline numbers (success, crash
+and timeout rates with Wilson intervals, success by psi_t and w_ref bins). It writes
+``<out>.md`` and ``<out>.json``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+from typing import Any
+
+from ds_policy.policy_file import read_metadata
+
+
+def _pct(value: float) -> str:
+    return f"{100 * value:.1f} %"
+
+
+def card(policy_path: Path, report: dict[str, Any], report_dir: str) -> tuple[str, dict[str, Any]]:
+    meta = read_metadata(policy_path)
+    training = meta["training"]
+    test = report["suites"]["test"]
+    first = test["policies"][0]
+    stages = training.get("stages", [{"command": training["command"], "steps": training["steps"]}])
+    numbers = {
+        "policy": str(policy_path), "algorithm": meta["algorithm"], "observation_set": meta["observation_set"],
+        "reward": meta["reward"], "training_steps": training["steps"], "training_wall_time_s": training["wall_time_s"],
+        "stages": stages, "test": {k: first[k] for k in ("success", "crash", "timeout", "crash_reasons")},
+        "test_command": report["command"], "test_seed": report["seed"], "episodes": first["episodes"],
+        "by_bin": test["by_bin"], "selection_evaluations": training.get("evaluations", []),
+    }
+    lines = [
+        f"# Policy card: `{policy_path.name}`",
+        "",
+        f"{meta['algorithm'].upper()}, observation set {meta['observation_set']}, reward {meta['reward']}; "
+        f"{training['steps'] / 1e6:.1f} M environment steps, {training['wall_time_s'] / 60:.0f} min of training "
+        f"on this 2-core CPU machine (wall time, all stages).",
+        "",
+        "## Training",
+        "",
+        *[f"{i + 1}. `{s['command']}`" for i, s in enumerate(stages)],
+        "",
+        "## Test (the paper's test distribution, fixed seeds)",
+        "",
+        f"Command: `{report['command']}` (seed {report['seed']}, {first['episodes']} episodes); full report in "
+        f"`{report_dir}/report.md`.",
+        "",
+        "| outcome | rate | Wilson 95 % | count |",
+        "|---|---|---|---|",
+    ]
+    for name in ("success", "crash", "timeout"):
+        o = first[name]
+        lines.append(f"| {name} | {_pct(o['rate'])} | [{_pct(o['ci_low'])}, {_pct(o['ci_high'])}] | {o['count']} |")
+    lines += ["", "Paper (E1, Rwd.1, 2e8 steps on a GPU cluster): Test SR 97.3 % +- 0.8 %.", ""]
+    for key, label in (("psi_t_deg", "psi_t (deg)"), ("w_ref", "w_ref (m/s)")):
+        success = test["by_bin"][key]["success"]
+        edges = success["edges"]
+        lines += [f"Success by {label}:", "", "| bin | " + " | ".join(
+            f"{edges[i]:g}-{edges[i + 1]:g}" for i in range(len(edges) - 1)) + " |",
+            "|---|" + "---|" * (len(edges) - 1),
+            "| SR | " + " | ".join("-" if r is None else f"{100 * r:.0f}" for r in success["rate"]) + " |",
+            "| n | " + " | ".join(str(n) for n in success["trials"]) + " |", ""]
+    return "\n".join(lines), numbers
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("policy", type=Path)
+    parser.add_argument("--report", type=Path, required=True, help="a ds_mission.evaluate --suite test output folder")
+    parser.add_argument("--out", type=Path, required=True, help="output path without suffix")
+    args = parser.parse_args(argv)
+    report = json.loads((args.report / "report.json").read_text())
+    text, numbers = card(args.policy, report, str(args.report))
+    args.out.with_suffix(".md").write_text(text)
+    args.out.with_suffix(".json").write_text(json.dumps(numbers, indent=1))
+    print(f"wrote {args.out.with_suffix('.md')} and {args.out.with_suffix('.json')}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
