@@ -7,8 +7,9 @@ latency through DDS (across processes and in one process), deadline misses in re
     OMP_NUM_THREADS=1 python benchmarks/stack.py --quick         # smaller samples (~40 s)
     python benchmarks/stack.py --policy runs/e1/best.pt --json out/stack_bench.json
 
-Without --policy it flies the shipped policy if there is one, else a stand-in actor (the stack's
-cost does not depend on the weights). Every flight is the same seed-3 glide from 200 m, which no
+Without --policy it flies the shipped policy if there is one, else the PPO trainer's policy
+module with its initial weights (the training architecture: the inference cost of a trained
+policy; the stack's cost does not depend on the weights). Every flight is the same seed-3 glide from 200 m, which no
 policy ends early (a timeout after --decisions decisions).
 """
 
@@ -29,7 +30,7 @@ from rclpy.executors import SingleThreadedExecutor
 
 from ds_mission.replay import ObservationFeeder
 from ds_mission.stack import StackConfig, fly
-from ds_mission.stand_in_policy import export_stand_in
+from ds_mission.stand_in_policy import export_untrained
 from ds_msgs_py.node_tools import config_arguments, config_overrides, spin_until
 from ds_msgs_py.topics import SIM, Observation, pack_observation, to_stamp
 from ds_policy.policy_file import POLICY_DIR, load_policy
@@ -78,7 +79,9 @@ def observations(policy_path: str, n: int) -> list:
     for i in range(n):
         msgs.append(pack_observation(Observation(to_stamp(i * 0.059), policy.observation_set,
                                                  tuple(policy.metadata["observation"]["features"]), obs)))
-        obs, *_ = env.step(policy(obs[None])[0])
+        obs, _, terminated, truncated, _ = env.step(policy(obs[None])[0])
+        if terminated or truncated:
+            obs, _ = env.reset(seed=3, options=MISSION)
     return msgs
 
 
@@ -146,7 +149,7 @@ def main(argv: list[str] | None = None) -> int:
     elif (POLICY_DIR / "default.pt").exists():
         policy = str(POLICY_DIR / "default.pt")
     else:
-        policy = str(export_stand_in(out / "stand_in.pt"))
+        policy = str(export_untrained(out / "untrained_ppo.pt"))
     print(f"policy {policy}; flights of {args.decisions} decisions; runs in {out}", flush=True)
     figures: dict = {"policy": policy, "command": " ".join(["benchmarks/stack.py", *(argv or sys.argv[1:])])}
     figures["inference_batch1"] = inference(policy, args.samples * 5)

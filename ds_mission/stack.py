@@ -237,9 +237,7 @@ def _fly_in_process(stack: StackConfig, configs: dict[str, Any], progress, start
         deadline = started + stack.flight_timeout
         spin_until(executor, lambda: monitor.done or time.monotonic() > deadline)
         _settle(executor, monitor)
-        result = _result(monitor, stack, started, reason="interrupted or flight_timeout reached")
-        result.sim.update({k: str(v) for k, v in _in_process_latency(nodes).items()})
-        return result
+        return _result(monitor, stack, started, reason="interrupted or flight_timeout reached")
     finally:
         for node in reversed(nodes):
             closer = getattr(node, "close", None)
@@ -247,13 +245,6 @@ def _fly_in_process(stack: StackConfig, configs: dict[str, Any], progress, start
                 closer()
             node.destroy_node()
         rclpy.try_shutdown()
-
-
-def _in_process_latency(nodes: list[Node]) -> dict[str, float]:
-    for node in nodes:
-        if isinstance(node, SimulatorNode):
-            return node.answer_latency()
-    return {}
 
 
 class ProcessGroup:

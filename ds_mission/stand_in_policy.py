@@ -1,9 +1,11 @@
-"""A stand-in actor for exercising the stack before (or besides) a trained policy.
+"""Stand-in policies for exercising the stack before (or besides) a trained policy.
 
 :func:`export_stand_in` writes a real policy file (TorchScript + metadata of the paper's test
 environment) whose actor is a small fixed-weight MLP: a gentle, deterministic, observation-
-dependent command around a chosen bank angle and lift coefficient. It is not expected to
-reach the target: it flies, so nodes, messages, recording and lockstep equality can be checked.
+dependent command around a chosen bank angle and lift coefficient. :func:`export_untrained`
+writes the PPO trainer's policy module with its initial weights (the inference cost of a
+trained policy; a gentle glide). Neither is expected to reach the target: they fly, so nodes,
+messages, recording and lockstep equality can be checked.
 """
 
 from __future__ import annotations
@@ -13,7 +15,9 @@ from pathlib import Path
 
 import torch
 
+from ds_policy.config import TrainConfig
 from ds_policy.policy_file import ACTION_MAP, export_policy
+from ds_policy.ppo import PPOAgent
 from ds_sim.config import EnvConfig, make_config
 from ds_sim.observations import observation_spec
 
@@ -49,4 +53,20 @@ def export_stand_in(path: str | Path, bank_deg: float = 0.0, lift_coefficient: f
         "reward": config.reward, "env_config": config.to_dict(), "action_map": ACTION_MAP,
         "training": {"note": "fixed-weight stand-in actor for stack tests", "bank_deg": bank_deg,
                      "lift_coefficient": lift_coefficient, "gain": gain, "seed": seed},
+    })
+
+
+def export_untrained(path: str | Path, seed: int = 0, config: EnvConfig | None = None) -> Path:
+    """Export the PPO trainer's policy module (normaliser + MLP actor of the training network
+    sizes) with its initial weights: the inference cost of a trained policy, a gentle glide."""
+    config = config or make_config()
+    spec = observation_spec(config)
+    torch.manual_seed(seed)
+    train = TrainConfig()
+    module = PPOAgent(spec.size, train).policy()
+    return export_policy(module, path, {
+        "algorithm": "ppo", "observation_set": spec.name, "observation": spec.to_dict(), "reward": config.reward,
+        "env_config": config.to_dict(), "action_map": ACTION_MAP,
+        "training": {"steps": 0, "note": "untrained: initial weights of the training architecture",
+                     "network": {"actor_hidden": list(train.network.actor_hidden)}},
     })

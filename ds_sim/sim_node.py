@@ -85,7 +85,10 @@ class SimulatorNode(StackNode):
     def __init__(self, **node_kwargs) -> None:
         super().__init__("ds_sim", **node_kwargs)
         self.cfg = declare_config(self, SimConfig)
-        self.cfg.validate()
+        try:
+            self.cfg.validate()
+        except ValueError as exc:
+            raise SystemExit(f"ds_sim: {exc}") from None
         self.pubs = {name: publisher(self, name)
                      for name in ("/clock", "/ds/state", "/ds/state_vector", "/ds/wind", "/ds/wind_gradient",
                                   "/ds/sim_status")}
@@ -105,6 +108,7 @@ class SimulatorNode(StackNode):
         self.answer_wall_s: list[float] = []  # decision state published -> its action received
         self._created = time.monotonic()
         self._asked_at = 0.0  # wall clock when the current decision's state went out
+        self._asked_stamp = -1  # its stamp (ns): the stamp of the action that answers it
         self._answer: tuple[int, np.ndarray] | None = None  # newest valid (stamp ns, action)
         self._watchdog = self.create_timer(0.05, self._check)
         self._ticker = None
@@ -155,14 +159,16 @@ class SimulatorNode(StackNode):
     def _start(self) -> None:
         self.phase = FLYING
         self._publish_step()
-        self._asked_at = time.monotonic()
+        self._ask()
         if self.cfg.mode == REALTIME:
             self._ticker = self.create_timer(self.batch.glider.t_sim / self.cfg.rtf, self._tick)
         self._publish_status()
 
     # ------------------------------------------------------------------ actions
-    def _decision_stamp(self) -> int:
-        return stamp_ns(to_stamp(float(self.batch.time[0])))
+    def _ask(self) -> None:
+        """The state that starts a decision just went out: wait for the action stamped with it."""
+        self._asked_stamp = stamp_ns(to_stamp(float(self.batch.time[0])))
+        self._asked_at = time.monotonic()
 
     def _on_action(self, msg) -> None:
         if self.phase != FLYING:
@@ -176,7 +182,7 @@ class SimulatorNode(StackNode):
         if self._answer is not None and stamp < self._answer[0]:
             return  # older than what we hold
         self._answer = (stamp, self.action_map.to_action(bank, lift))
-        if stamp == self._decision_stamp():
+        if stamp == self._asked_stamp:
             self.answer_wall_s.append(time.monotonic() - self._asked_at)
             if self.cfg.mode == LOCKSTEP:
                 self._fly_decision()
@@ -185,7 +191,7 @@ class SimulatorNode(StackNode):
         """The action for the decision that starts now: the policy's timely answer, else the held
         command, else (after ``failsafe_timeout``) the fallback law."""
         now = float(self.batch.time[0])
-        timely = self._answer is not None and self._answer[0] == self._decision_stamp()
+        timely = self._answer is not None and self._answer[0] == self._asked_stamp
         if self._answer is not None:  # the newest valid command is the one held
             self.held, self.last_fresh = self._answer[1], self._answer[0] * 1e-9
         if not timely:
@@ -227,7 +233,7 @@ class SimulatorNode(StackNode):
             self.outcome = str(info["outcome"][0])
             self._end(ENDED, f"{self.outcome}" + (f": {info['crash_reason'][0]}" if info["crash_reason"][0] else ""))
         else:
-            self._asked_at = time.monotonic()
+            self._ask()
 
     def _fly_decision(self) -> None:
         """Lockstep: the whole decision at once with the answer just received."""

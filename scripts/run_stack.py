@@ -7,7 +7,8 @@
     python scripts/run_stack.py --in-process         # all nodes in one process, one executor
 
 Exits 0 when the mission succeeds, 1 on a crash or timeout, 2 when the stack cannot fly
-(bad policy file, a node that does not start). Ctrl-C stops every node and leaves a valid bag.
+(bad policy file, a node that does not start), 130 on Ctrl-C, which stops every node and
+leaves a valid bag.
 Node logs go to OUT/logs/, the bag to OUT/bag/ (OUT defaults to runs/stack/<date-time>).
 """
 
@@ -114,7 +115,7 @@ def main(argv: list[str] | None = None) -> int:
     if args.json:
         print(json.dumps(result.to_dict()))
     if result.outcome == "aborted":
-        return 2
+        return 130 if result.reason == "interrupted" else 2
     return 0 if result.outcome == "success" else 1
 
 

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import os
+import random
 import signal
 import subprocess
 import sys
@@ -96,10 +97,17 @@ def bag_flight(path: str | Path) -> BagFlight:
                      np.array(rows["at"]), rows["ms"], rows["ss"], rows["ps"])
 
 
+def fresh_domain() -> str:
+    """A ROS domain for one stack of a test, drawn from 101-232 (conftest's run-wide domains are
+    1-100): two test runs on one machine, or two stacks of one run, must not hear each other."""
+    return str(random.SystemRandom().randint(101, 232))
+
+
 def run_script(args: list[str], timeout: float, env: dict[str, str] | None = None) -> subprocess.CompletedProcess:
-    """Run ``python args...`` in its own session; on timeout kill the whole group and fail."""
+    """Run ``python args...`` in its own session and ROS domain; on timeout kill the whole group and fail."""
+    env = {**(os.environ if env is None else env), "ROS_DOMAIN_ID": fresh_domain()}
     proc = subprocess.Popen([sys.executable, *args], cwd=REPO, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
-                            text=True, env=env or os.environ.copy(), start_new_session=True)
+                            text=True, env=env, start_new_session=True)
     try:
         out, _ = proc.communicate(timeout=timeout)
     except subprocess.TimeoutExpired:
@@ -111,13 +119,16 @@ def run_script(args: list[str], timeout: float, env: dict[str, str] | None = Non
 
 class StackDriver:
     """A stack of node processes plus a monitor in the test process, to act on a flight while it
-    flies (swap the policy, kill a node). Use as a context manager; always stops every node."""
+    flies (swap the policy, kill a node), in a ROS domain of its own. Use as a context manager;
+    always stops every node."""
 
     def __init__(self, stack: StackConfig) -> None:
         self.stack = stack
-        self.group = ProcessGroup(stack, node_configs(stack))
 
     def __enter__(self) -> "StackDriver":
+        self.run_domain = os.environ.get("ROS_DOMAIN_ID")
+        os.environ["ROS_DOMAIN_ID"] = fresh_domain()  # the nodes inherit it, rclpy.init reads it
+        self.group = ProcessGroup(self.stack, node_configs(self.stack))
         rclpy.init()
         self.monitor = Monitor(None, self.stack.record)
         self.executor = SingleThreadedExecutor()
@@ -157,6 +168,10 @@ class StackDriver:
         finally:
             rclpy.try_shutdown()
             self.group.stop()
+            if self.run_domain is None:
+                os.environ.pop("ROS_DOMAIN_ID", None)
+            else:
+                os.environ["ROS_DOMAIN_ID"] = self.run_domain
 
 
 def clean_dds_shm() -> None:

@@ -153,3 +153,11 @@ def test_judge_agrees_with_the_env_step_by_step(seed, options):
     assert verdict.decisions == int(info["decision"][0])
     if verdict.outcome == "crash":
         assert verdict.reason == info["crash_reason"][0]
+
+
+def test_target_round_trip_and_frame_check():
+    msg = t.pack_target(3.0, 10.5, -2.25)
+    assert t.unpack_target(msg) == (10.5, -2.25) and t.stamp_ns(msg.header.stamp) == 3_000_000_000
+    msg.header.frame_id = "map"
+    with pytest.raises(t.MessageError, match="frame_id"):
+        t.unpack_target(msg)

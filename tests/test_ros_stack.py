@@ -100,15 +100,28 @@ def test_in_process_flight_with_noise_and_moving_target_equals_env(stand_in, tmp
     assert_same_flight(tmp_path / "bag", env)
 
 
+def first_success(policy, seeds=range(40)):
+    """The first seed of the paper's test distribution that ``policy`` flies to success in the env."""
+    for seed in seeds:
+        env = env_flight(policy, seed)
+        if env.outcome == "success":
+            return seed, env
+    pytest.fail(f"{policy} succeeds on none of the seeds {seeds} in the env: a policy problem, not the stack's")
+
+
 @pytest.mark.skipif(not SHIPPED.exists(), reason="ds_policy/policies/default.pt is not shipped yet (training)")
 def test_shipped_policy_flies_the_mission(tmp_path):
-    proc, result = run_stack(["--out", tmp_path], timeout=300)
+    seed, env = first_success(SHIPPED)
+    proc, result = run_stack(["--seed", seed, "--out", tmp_path], timeout=300)  # no --policy: the shipped one
     assert proc.returncode == 0 and result["outcome"] == "success", proc.stdout
+    assert_same_flight(tmp_path / "bag", env)
     ros = bag_flight(tmp_path / "bag")
     assert ros.counts["/ds/state"] == 4 * result["decisions"] + 1
     assert ros.counts["/ds/action"] == result["decisions"] + 1
     with Reader(tmp_path / "bag") as reader:
         assert reader.message_count == sum(ros.counts.values())
+    with open(next((tmp_path / "bag").glob("*.mcap")), "rb") as f:
+        assert make_reader(f).get_summary().statistics.message_count == sum(ros.counts.values())
 
 
 @pytest.mark.skipif(SHIPPED.exists(), reason="the shipped policy exists")
