@@ -113,7 +113,6 @@ class PolicyNode(StackNode):
         self.refusals = 0
         self.nonfinite = 0
         self.last_refusal = ""
-        self.latencies: list[float] = []  # inference seconds
         self.action_pub = GatedPublisher(self, "/ds/action", self.cfg.roles)
         self.pubs = {name: publisher(self, name) for name in ("/ds/policy_latency", "/ds/policy_status")}
         subscription(self, "/ds/observation", self._on_observation)
@@ -133,7 +132,6 @@ class PolicyNode(StackNode):
         t0 = time.perf_counter()
         action = self.policy(obs.values[None])[0]
         inference = time.perf_counter() - t0
-        self.latencies.append(inference)
         if not np.all(np.isfinite(action)):
             self.nonfinite += 1
             self.get_logger().error(f"non-finite action {action.tolist()} for t = {stamp_seconds(obs.stamp):.3f} s: "
@@ -148,7 +146,7 @@ class PolicyNode(StackNode):
     def _on_set_parameters(self, params) -> SetParametersResult:
         for param in params:
             if param.name != "policy":
-                continue
+                return SetParametersResult(successful=False, reason=f"{param.name} is fixed at start-up")
             try:
                 candidate = load_any(str(param.value))
                 self._check_compatible(candidate)

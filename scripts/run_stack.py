@@ -35,7 +35,7 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
     p.add_argument("--no-record", action="store_true", help="do not record a bag")
     p.add_argument("--out", type=Path, help="run directory (bag/ and logs/); default runs/stack/<date-time>")
     m = p.add_argument_group("mission (anything not given is drawn from the seed, as the env draws it)")
-    m.add_argument("--seed", type=int, default=0)
+    m.add_argument("--seed", type=int, default=1, help="episode seed (default 1)")
     m.add_argument("--psi-t", type=float, help="target direction relative to the wind, deg (0 = downwind)")
     m.add_argument("--w-ref", type=float, help="wind above the shear layer, m/s")
     m.add_argument("--delta", type=float, help="shear-layer thickness, m")
