@@ -31,7 +31,7 @@ from ds_sim.dynamics import (
 from ds_sim.observations import build_observation, observation_spec
 from ds_sim.rewards import RewardFunction, RewardTerms
 from ds_sim.scenario import DRAWS_PER_RESET, Scenario, apply_options, sample_scenarios, validate_options
-from ds_sim.wind import WindParams, WindSample, make_wind_field
+from ds_sim.wind import WindParams, make_wind_field
 
 OUTCOMES = np.array(["", "success", "crash", "timeout"])
 RUNNING, SUCCESS, CRASH, TIMEOUT = 0, 1, 2, 3
@@ -118,10 +118,7 @@ class SoaringBatch:
         self.clipped_actions[index] = 0
         self.oversampled[index] = sc.oversampled
         fresh = self.wind_field.sample(sc.wind, sc.state[3], sc.state[4], sc.state[5])
-        for name in ("wx", "wy", "dz_x", "dz_y", "dx_x", "dx_y", "dy_x", "dy_y"):
-            column = getattr(self.wind, name)
-            if column is not None:
-                column[index] = getattr(fresh, name)
+        self.wind.assign(index, fresh)
         self.kin.assign(index, Kinematics.of(sc.state, fresh))
 
     # ------------------------------------------------------------------ queries
@@ -141,7 +138,7 @@ class SoaringBatch:
         """Observations (B, size) float32 of the current state; with ``index``, of those slots."""
         sel = slice(None) if index is None else index
         state = self.state[:, sel]
-        wind = self.wind if index is None else _take(self.wind, index)
+        wind = self.wind if index is None else self.wind.take(index)
         kin = self.kin if index is None else self.kin.take(index)
         tx, ty = self.target()
         noise = None
@@ -155,7 +152,7 @@ class SoaringBatch:
         """Info entries of the current state (arrays over the slots)."""
         sel = slice(None) if index is None else index
         state = self.state[:, sel]
-        wind = self.wind if index is None else _take(self.wind, index)
+        wind = self.wind if index is None else self.wind.take(index)
         kin = self.kin if index is None else self.kin.take(index)
         tx, ty = self.target()
         dx, dy = tx[sel] - state[3], ty[sel] - state[4]
@@ -229,7 +226,7 @@ class SoaringBatch:
         g = self.glider
         ended = self._ended
         with np.errstate(all="ignore"):
-            new_state, _ = euler_step(self.state, self._controls, self.wind_field, self.wind_params,
+            new_state = euler_step(self.state, self._controls, self.wind_field, self.wind_params,
                                       g.gravity, g.t_sim, self.wind, self.kin)
             if ended is None:
                 self.time = self.time + g.t_sim
@@ -307,8 +304,3 @@ class SoaringBatch:
             self.physics_step()
         return self.finish_decision()
 
-
-def _take(wind: WindSample, index: np.ndarray) -> WindSample:
-    pick = {name: (None if getattr(wind, name) is None else getattr(wind, name)[index])
-            for name in ("wx", "wy", "dz_x", "dz_y", "dx_x", "dx_y", "dy_x", "dy_y")}
-    return WindSample(**pick)

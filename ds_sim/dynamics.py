@@ -112,12 +112,12 @@ def euler_step(
     dt: float,
     wind: WindSample | None = None,
     kin: Kinematics | None = None,
-) -> tuple[np.ndarray, WindSample]:
-    """One explicit Euler step of length ``dt`` (s). ``wind`` (and ``kin``) may pass what is
-    already known at ``state``. Returns the new state and the wind sampled at the *old* state."""
+) -> np.ndarray:
+    """One explicit Euler step of length ``dt`` (s): the new state. ``wind`` (and ``kin``) may
+    pass what is already known at ``state``."""
     if wind is None:
         wind = wind_field.sample(wind_params, state[3], state[4], state[5])
-    return state + dt * state_derivative(state, controls, wind, gravity, kin), wind
+    return state + dt * state_derivative(state, controls, wind, gravity, kin)
 
 
 def energy(state: np.ndarray, glider: GliderParams) -> np.ndarray:

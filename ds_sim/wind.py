@@ -63,6 +63,16 @@ class WindSample:
     dy_x: np.ndarray | None = None
     dy_y: np.ndarray | None = None
 
+    def assign(self, index: np.ndarray, other: "WindSample") -> None:
+        """Overwrite the points at ``index`` with those of ``other`` (same field kind)."""
+        for name, column in vars(self).items():
+            if column is not None:
+                column[index] = getattr(other, name)
+
+    def take(self, index: np.ndarray) -> "WindSample":
+        """The points at ``index``."""
+        return WindSample(**{name: None if column is None else column[index] for name, column in vars(self).items()})
+
     @property
     def shear(self) -> np.ndarray:
         """Vertical shear sigma = |dW/dz| in 1/s."""

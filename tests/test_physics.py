@@ -57,7 +57,7 @@ def _still(n: int = 1) -> WindParams:
 
 def _integrate(state, controls, field, params, dt, seconds):
     for _ in range(int(round(seconds / dt))):
-        state, _ = euler_step(state, controls, field, params, G.gravity, dt)
+        state = euler_step(state, controls, field, params, G.gravity, dt)
     return state
 
 
@@ -96,7 +96,7 @@ def test_coordinated_turn_radius(bank_deg):
     xs, ys = [], []
     dt = G.t_sim / 10
     for _ in range(4000):
-        s, _ = euler_step(s, controls, LogisticShear(), _still(), G.gravity, dt)
+        s = euler_step(s, controls, LogisticShear(), _still(), G.gravity, dt)
         xs.append(s[3, 0]), ys.append(s[4, 0])
     x, y = np.array(xs), np.array(ys)
     # least-squares circle fit
