@@ -47,7 +47,7 @@ from ds_msgs_py.topics import (
 )
 from ds_policy.observation_node import ObservationConfig, ObservationNode
 from ds_policy.policy_file import PolicyFileError, read_metadata
-from ds_policy.policy_node import PolicyConfig, PolicyNode
+from ds_policy.policy_node import PolicyConfig, PolicyNode, resolve_policy_file
 from ds_sim.sim_node import SimConfig, SimulatorNode
 
 MODULES = {SIM: "ds_sim.sim_node", OBSERVATION: "ds_policy.observation_node", POLICY: "ds_policy.policy_node",
@@ -87,15 +87,15 @@ class StackConfig:
 def node_configs(stack: StackConfig) -> dict[str, Any]:
     """The typed config of every node of ``stack``."""
     try:
-        observation_set = read_metadata(stack.policy)["observation_set"] if not stack.policy.endswith(".ckpt") else None
+        policy = str(resolve_policy_file(stack.policy))  # a checkpoint is exported once, here
+        env = {"observation_set": read_metadata(policy)["observation_set"], **stack.env}
     except PolicyFileError as exc:
         raise SystemExit(f"cannot fly: {exc}") from None
-    env = {"observation_set": observation_set, **stack.env} if observation_set else dict(stack.env)
     configs: dict[str, Any] = {
         SIM: SimConfig(mode=stack.mode, rtf=stack.rtf, failsafe_timeout=stack.failsafe_timeout,
                        answer_timeout=stack.answer_timeout, start_timeout=stack.start_timeout, roles=stack.roles),
-        OBSERVATION: ObservationConfig(policy=stack.policy, roles=stack.roles),
-        POLICY: PolicyConfig(policy=stack.policy, threads=stack.threads, roles=stack.roles),
+        OBSERVATION: ObservationConfig(policy=policy, roles=stack.roles),
+        POLICY: PolicyConfig(policy=policy, threads=stack.threads, roles=stack.roles),
         MISSION: MissionConfig(seed=stack.seed, options=json.dumps(stack.options), config=json.dumps(env)),
     }
     if stack.record:

@@ -140,21 +140,21 @@ class GatedPublisher:
         self._retry = None
 
     def publish(self, msg: Any) -> None:
-        if self.gate.check():
-            self.pub.publish(msg)
-            return
         self.held.append(msg)
-        if self._retry is None:
+        self._flush()
+        if self.held and self._retry is None:
             self._retry = self.node.create_timer(0.005, self._flush)
 
     def _flush(self) -> None:
+        """Everything held, in order, once matched."""
         if not self.gate.check():
             return
         for msg in self.held:
             self.pub.publish(msg)
         self.held.clear()
-        self.node.destroy_timer(self._retry)
-        self._retry = None
+        if self._retry is not None:
+            self.node.destroy_timer(self._retry)
+            self._retry = None
 
 
 def spin_until(executor: SingleThreadedExecutor, done: Callable[[], bool], timeout_sec: float = 0.05) -> None:

@@ -36,7 +36,8 @@ from ds_msgs_py.topics import (
     unpack_mission,
     unpack_state_vector,
 )
-from ds_policy.policy_file import PolicyFileError, read_metadata, resolve_policy_path
+from ds_policy.policy_file import PolicyFileError, read_metadata
+from ds_policy.policy_node import resolve_policy_file, spec_from_metadata
 from ds_sim.config import EnvConfig
 from ds_sim.observations import ObservationSpec, build_observation
 from ds_sim.scenario import DRAWS_PER_RESET
@@ -49,15 +50,8 @@ _PENDING_LIMIT = 64  # partial step readings kept while waiting for the rest (or
 class ObservationConfig:
     """Parameters of the observation builder (ROS parameters of the same names)."""
 
-    policy: str = "default"  # policy file (or shipped name) whose metadata defines the observation
+    policy: str = "default"  # policy file, shipped name or checkpoint whose metadata defines the observation
     roles: tuple[str, ...] = CORE_ROLES
-
-
-def spec_from_metadata(meta: dict) -> ObservationSpec:
-    """The :class:`ObservationSpec` a policy file was trained with."""
-    obs = meta["observation"]
-    return ObservationSpec(meta["observation_set"], tuple(obs["features"]), tuple(float(s) for s in obs["scales"]),
-                           float(obs.get("clip", 10.0)))
 
 
 class ObservationBuilder:
@@ -92,7 +86,7 @@ class ObservationNode(StackNode):
         super().__init__("ds_observation", **node_kwargs)
         self.cfg = declare_config(self, ObservationConfig)
         try:
-            path = resolve_policy_path(self.cfg.policy)
+            path = resolve_policy_file(self.cfg.policy)
             self.spec = spec_from_metadata(read_metadata(path))
         except PolicyFileError as exc:
             raise SystemExit(f"ds_observation: {exc}") from None

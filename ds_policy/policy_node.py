@@ -42,9 +42,8 @@ from ds_msgs_py.topics import (
     stamp_seconds,
     unpack_observation,
 )
-from ds_policy.observation_node import spec_from_metadata
 from ds_policy.policy_file import LoadedPolicy, PolicyFileError, export_policy, load_policy, resolve_policy_path
-from ds_sim.observations import observation_spec
+from ds_sim.observations import ObservationSpec, observation_spec
 
 CHECKPOINT_SUFFIX = ".ckpt"
 
@@ -86,14 +85,26 @@ def export_checkpoint(path: Path) -> Path:
     })
 
 
-def load_any(name_or_path: str) -> LoadedPolicy:
-    """A validated policy from a policy file, a shipped name or a training checkpoint."""
+def resolve_policy_file(name_or_path: str) -> Path:
+    """The policy file of a policy file, a shipped name or a training checkpoint (exported)."""
     path = resolve_policy_path(name_or_path)
     if path.suffix == CHECKPOINT_SUFFIX:
         if not path.exists():
             raise PolicyFileError(f"training checkpoint {path} does not exist")
         path = export_checkpoint(path)
-    return load_policy(path)
+    return path
+
+
+def load_any(name_or_path: str) -> LoadedPolicy:
+    """A validated policy from a policy file, a shipped name or a training checkpoint."""
+    return load_policy(resolve_policy_file(name_or_path))
+
+
+def spec_from_metadata(meta: dict) -> ObservationSpec:
+    """The :class:`ObservationSpec` a policy file was trained with."""
+    obs = meta["observation"]
+    return ObservationSpec(meta["observation_set"], tuple(obs["features"]), tuple(float(s) for s in obs["scales"]),
+                           float(obs.get("clip", 10.0)))
 
 
 class PolicyNode(StackNode):
@@ -114,7 +125,8 @@ class PolicyNode(StackNode):
         self.nonfinite = 0
         self.last_refusal = ""
         self.action_pub = GatedPublisher(self, "/ds/action", self.cfg.roles)
-        self.pubs = {name: publisher(self, name) for name in ("/ds/policy_latency", "/ds/policy_status")}
+        self.latency_pub = GatedPublisher(self, "/ds/policy_latency", self.cfg.roles)
+        self.status_pub = publisher(self, "/ds/policy_status")
         subscription(self, "/ds/observation", self._on_observation)
         self.add_on_set_parameters_callback(self._on_set_parameters)
         self.get_logger().info(f"flying {self.policy.path} ({self.policy.observation_set}, "
@@ -140,7 +152,7 @@ class PolicyNode(StackNode):
             return
         self.action_pub.publish(pack_action(obs.stamp, *self.action_map.to_controls(action)))
         total = time.perf_counter() - received
-        self.pubs["/ds/policy_latency"].publish(pack_vector(stamp_seconds(obs.stamp), inference, total, frame=""))
+        self.latency_pub.publish(pack_vector(stamp_seconds(obs.stamp), inference, total, frame=""))
 
     # ------------------------------------------------------------------ swapping
     def _on_set_parameters(self, params) -> SetParametersResult:
@@ -174,7 +186,7 @@ class PolicyNode(StackNode):
         values = {"event": event, "policy": str(self.policy.path), "observation_set": self.policy.observation_set,
                   "swaps": self.swaps, "refusals": self.refusals, "nonfinite_outputs": self.nonfinite,
                   "last_refusal": self.last_refusal}
-        self.pubs["/ds/policy_status"].publish(
+        self.status_pub.publish(
             pack_status(Status(level, POLICY_STATUS_NAME, f"{event}: {self.policy.path.name}", values)))
 
 

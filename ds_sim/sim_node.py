@@ -11,9 +11,10 @@ Timing modes:
   decision's time) arrives, so a flight is deterministic and equals the env's flight for the same
   seed and policy. If no answer comes within ``answer_timeout`` wall-clock seconds, the flight
   ends with that reason instead of hanging.
-- ``realtime``: one physics step per wall-clock tick of t_sim / ``rtf``. The action answering
-  decision k must arrive before the decision's first step; a late one counts as a deadline miss
-  and the held command flies on (the late command is held from the next decision).
+- ``realtime``: one physics step per wall-clock tick of t_sim / ``rtf``, the clock started by the
+  answer to the reset state. The action answering decision k must arrive before the decision's
+  first step; a late one counts as a deadline miss and the held command flies on (the late
+  command is held from the next decision).
 
 Failsafe: when the newest valid action answers a decision more than ``failsafe_timeout`` seconds
 of simulation time old, the node flies the fallback law (wings level, C_L = C_L* of best glide),
@@ -149,7 +150,7 @@ class SimulatorNode(StackNode):
                 what = "no mission on /ds/mission" if self.batch is None else \
                     "unmatched: " + ", ".join(self.gate.missing() or ["/ds/action has no publisher"])
                 self._abort(f"could not start within {self.cfg.start_timeout:g} s ({what})")
-        elif self.phase == FLYING and self.cfg.mode == LOCKSTEP and now - self._asked_at > self.cfg.answer_timeout:
+        elif self.phase == FLYING and self._waiting_for_answer() and now - self._asked_at > self.cfg.answer_timeout:
             self._abort(f"policy silent: no valid action for decision {self.decisions} "
                         f"(t = {self.batch.time[0]:.3f} s) within {self.cfg.answer_timeout:g} s wall clock")
 
@@ -157,12 +158,15 @@ class SimulatorNode(StackNode):
         return POLICY not in self.cfg.roles or self.action_sub.get_publisher_count() > 0
 
     def _start(self) -> None:
+        """Send the reset state. Realtime starts its clock with the first answer: only then is the
+        whole chain (observation builder, policy, their subscribers) known to be up."""
         self.phase = FLYING
         self._publish_step()
         self._ask()
-        if self.cfg.mode == REALTIME:
-            self._ticker = self.create_timer(self.batch.glider.t_sim / self.cfg.rtf, self._tick)
         self._publish_status()
+
+    def _waiting_for_answer(self) -> bool:
+        return self.cfg.mode == LOCKSTEP or self._ticker is None
 
     # ------------------------------------------------------------------ actions
     def _ask(self) -> None:
@@ -186,6 +190,8 @@ class SimulatorNode(StackNode):
             self.answer_wall_s.append(time.monotonic() - self._asked_at)
             if self.cfg.mode == LOCKSTEP:
                 self._fly_decision()
+            elif self._ticker is None:
+                self._ticker = self.create_timer(self.batch.glider.t_sim / self.cfg.rtf, self._tick)
 
     def _controls(self) -> np.ndarray:
         """The action for the decision that starts now: the policy's timely answer, else the held

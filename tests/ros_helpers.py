@@ -69,8 +69,8 @@ class BagFlight:
     counts: dict[str, int]
     state_vector: np.ndarray  # (steps + 1, 10) u,theta,psi,x,y,z,phi,CL,t,step
     observations: np.ndarray  # (decisions, n)
-    actions: np.ndarray  # (decisions, 2) phi, C_L
-    action_times: np.ndarray  # (decisions,) s, the stamps of the actions
+    actions: np.ndarray  # (decisions, 2) phi, C_L, in stamp order
+    action_times: np.ndarray  # (decisions,) s, their stamps
     mission_status: list[dict[str, str]]
     sim_status: list[dict[str, str]]
     policy_status: list[dict[str, str]]
@@ -93,8 +93,9 @@ def bag_flight(path: str | Path) -> BagFlight:
         elif record.topic in ("/ds/mission_status", "/ds/sim_status", "/ds/policy_status"):
             key = {"/ds/mission_status": "ms", "/ds/sim_status": "ss", "/ds/policy_status": "ps"}[record.topic]
             rows[key].append({kv.key: kv.value for kv in msg.values})
-    return BagFlight(counts, np.array(rows["sv"]), np.array(rows["obs"]), np.array(rows["act"]),
-                     np.array(rows["at"]), rows["ms"], rows["ss"], rows["ps"])
+    order = np.argsort(rows["at"], kind="stable")  # arrival order may differ from decision order
+    return BagFlight(counts, np.array(rows["sv"]), np.array(rows["obs"]), np.array(rows["act"])[order],
+                     np.array(rows["at"])[order], rows["ms"], rows["ss"], rows["ps"])
 
 
 def fresh_domain() -> str:

@@ -1,5 +1,6 @@
 """Messages of the ROS stack: pack/unpack round trips and validation, the exact action map,
-the mission judge against the env, typed node configs. No DDS traffic here."""
+the mission judge against the env, typed node configs, loading a training checkpoint.
+No DDS traffic here."""
 
 from __future__ import annotations
 
@@ -8,11 +9,16 @@ import math
 
 import numpy as np
 import pytest
+import torch
 
 import ds_msgs_py  # noqa: F401
 from ds_mission.judge import MissionJudge
 from ds_msgs_py import topics as t
 from ds_msgs_py.node_tools import config_arguments
+from ds_policy.config import TrainConfig
+from ds_policy.policy_file import PolicyFileError
+from ds_policy.policy_node import load_any
+from ds_policy.ppo import PPOAgent
 from ds_sim.batch import SoaringBatch
 from ds_sim.config import make_config
 from ds_sim.sim_node import SimConfig
@@ -161,3 +167,21 @@ def test_target_round_trip_and_frame_check():
     msg.header.frame_id = "map"
     with pytest.raises(t.MessageError, match="frame_id"):
         t.unpack_target(msg)
+
+
+def test_training_checkpoint_is_exported_on_load(tmp_path):
+    torch.manual_seed(0)
+    agent = PPOAgent(8, TrainConfig())
+    torch.save({"algorithm": "ppo", "agent": agent.state_dict(), "config": TrainConfig().to_dict(), "step": 7},
+               tmp_path / "last.ckpt")
+    policy = load_any(str(tmp_path / "last.ckpt"))
+    obs = np.random.default_rng(0).normal(size=(5, 8)).astype(np.float32)
+    with torch.no_grad():
+        expected = agent.policy()(torch.from_numpy(obs)).numpy()
+    assert policy.observation_set == "E1" and np.allclose(policy(obs), expected, atol=1e-6)
+    torch.save({"algorithm": "sac", "config": {}}, tmp_path / "sac.ckpt")
+    with pytest.raises(PolicyFileError, match="only ppo"):
+        load_any(str(tmp_path / "sac.ckpt"))
+    (tmp_path / "junk.ckpt").write_bytes(b"junk")
+    with pytest.raises(PolicyFileError, match="neither a policy file nor a usable training checkpoint"):
+        load_any(str(tmp_path / "junk.ckpt"))
