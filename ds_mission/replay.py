@@ -17,6 +17,7 @@ import time
 from typing import Any
 
 import numpy as np
+from rclpy.duration import Duration
 from rclpy.publisher import Publisher
 
 from ds_mission.bag import BagRecord
@@ -68,6 +69,12 @@ class BagPlayer(StackNode):
 
     def finished(self) -> bool:
         return self.index >= len(self.records)
+
+    def wait_for_delivery(self, timeout_s: float) -> bool:
+        """Block until every subscriber acknowledged everything published (reliable topics)."""
+        deadline = time.monotonic() + timeout_s
+        return all(p.wait_for_all_acked(Duration(seconds=max(0.0, deadline - time.monotonic())))
+                   for p in self.pubs.values())
 
 
 class ObservationFeeder(StackNode):

@@ -32,6 +32,8 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--topics", nargs="*", help="only these topics")
     p.add_argument("--wait-for-subscribers", type=int, default=0, metavar="N",
                    help="start once every topic has N subscribers")
+    p.add_argument("--delivery-timeout", type=float, default=30.0,
+                   help="s to wait at the end for subscribers to acknowledge everything")
     args = p.parse_args(argv)
     records = list(read_bag(args.bag, args.topics))
     if not records:
@@ -47,7 +49,9 @@ def main(argv: list[str] | None = None) -> int:
         executor.add_node(player)
         started = time.monotonic()
         spin_until(executor, player.finished, timeout_sec=0.001)
-        print(f"published {player.index} messages in {time.monotonic() - started:.2f} s")
+        delivered = player.wait_for_delivery(args.delivery_timeout)
+        print(f"published {player.index} messages in {time.monotonic() - started:.2f} s"
+              + ("" if delivered else f"; not all acknowledged within {args.delivery_timeout:g} s"))
         player.destroy_node()
     finally:
         rclpy.try_shutdown()

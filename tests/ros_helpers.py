@@ -104,9 +104,11 @@ def fresh_domain() -> str:
     return str(random.SystemRandom().randint(101, 232))
 
 
-def run_script(args: list[str], timeout: float, env: dict[str, str] | None = None) -> subprocess.CompletedProcess:
-    """Run ``python args...`` in its own session and ROS domain; on timeout kill the whole group and fail."""
-    env = {**(os.environ if env is None else env), "ROS_DOMAIN_ID": fresh_domain()}
+def run_script(args: list[str], timeout: float, env: dict[str, str] | None = None,
+               domain: str | None = None) -> subprocess.CompletedProcess:
+    """Run ``python args...`` in its own session and ROS domain (a fresh one unless ``domain``);
+    on timeout kill the whole group and fail."""
+    env = {**(os.environ if env is None else env), "ROS_DOMAIN_ID": domain or fresh_domain()}
     proc = subprocess.Popen([sys.executable, *args], cwd=REPO, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
                             text=True, env=env, start_new_session=True)
     try:

@@ -4,15 +4,20 @@ rate and opens with both readers, the tools work on it, the shipped policy flies
 from __future__ import annotations
 
 import json
+import os
+import signal
+import subprocess
+import sys
 
 import numpy as np
 import pytest
 from mcap.reader import make_reader
 from rosbags.rosbag2 import Reader
 
+from ds_mission.bag import is_finalized, read_bag
 from ds_mission.stand_in_policy import export_stand_in
 from ds_msgs_py.topics import TOPICS
-from ros_helpers import SHIPPED, bag_flight, env_flight, run_script
+from ros_helpers import REPO, SHIPPED, bag_flight, env_flight, fresh_domain, run_script
 
 MISSION = ["--seed", "3", "--options", json.dumps({"state": {"z": 30.0}})]  # ~530 decisions with the stand-in
 
@@ -128,3 +133,29 @@ def test_shipped_policy_flies_the_mission(tmp_path):
 def test_missing_shipped_policy_is_a_clear_error():
     proc = run_script(["scripts/run_stack.py", "--no-record"], 60)
     assert proc.returncode == 2 and "default.pt does not exist yet" in proc.stdout and "--policy" in proc.stdout
+
+
+def test_replay_into_a_recorder_gives_the_same_messages(process_flight, tmp_path):
+    """replay.py publishes a bag onto the graph; a recorder (stopped with SIGTERM) writes it again."""
+    _, bag = process_flight
+    topics = ["/clock", "/ds/state_vector", "/ds/action", "/ds/mission"]
+    domain = fresh_domain()
+    env = {**os.environ, "ROS_DOMAIN_ID": domain}
+    recorder = subprocess.Popen([sys.executable, "-m", "ds_mission.recorder", "--ros-args", "-p",
+                                 f"out:={tmp_path / 'again'}", "-p", f"topics:={json.dumps(topics)}"],
+                                env=env, cwd=REPO, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    try:
+        proc = run_script(["scripts/replay.py", bag, "--rate", "20", "--topics", *topics,
+                           "--wait-for-subscribers", "1"], 120, domain=domain)
+        assert proc.returncode == 0 and "not all acknowledged" not in proc.stdout, proc.stdout
+    finally:
+        recorder.send_signal(signal.SIGTERM)
+        try:
+            out, _ = recorder.communicate(timeout=30)
+        except subprocess.TimeoutExpired:
+            recorder.kill()
+            out, _ = recorder.communicate()
+    assert is_finalized(tmp_path / "again"), out
+    original = [(r.topic, r.data) for r in read_bag(bag, topics)]
+    again = [(r.topic, r.data) for r in read_bag(tmp_path / "again")]
+    assert sorted(again) == sorted(original)
