@@ -45,6 +45,8 @@ def declare_config(node: Node, cls: type[C]) -> C:
 
 
 def _ros_value(value: Any) -> Any:
+    """A config value as a ROS parameter value; an empty string list travels as ``[""]`` (ROS
+    cannot type an empty array), which :func:`declare_config` reads back as ``()``."""
     if isinstance(value, tuple):
         return list(value) or [""]
     return value
