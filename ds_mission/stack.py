@@ -65,7 +65,7 @@ class StackConfig:
     rtf: float = 1.0  # realtime factor (realtime mode)
     seed: int = 0
     options: dict[str, Any] = field(default_factory=dict)  # env reset options (psi_t_deg, w_ref, ...)
-    env: dict[str, Any] = field(default_factory=dict)  # make_config kwargs (moving_target, obs_noise, ...)
+    env: dict[str, Any] = field(default_factory=dict)  # overrides of the policy's env config (moving_target, ...)
     record: bool = True
     out: Path = Path("runs/stack")  # run directory: bag/ and logs/
     in_process: bool = False
@@ -88,7 +88,7 @@ def node_configs(stack: StackConfig) -> dict[str, Any]:
     """The typed config of every node of ``stack``."""
     try:
         policy = str(resolve_policy_file(stack.policy))  # a checkpoint is exported once, here
-        env = {"observation_set": read_metadata(policy)["observation_set"], **stack.env}
+        env = {**read_metadata(policy)["env_config"], **stack.env}  # the policy's test env, then overrides
     except PolicyFileError as exc:
         raise SystemExit(f"cannot fly: {exc}") from None
     configs: dict[str, Any] = {

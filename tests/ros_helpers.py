@@ -24,7 +24,7 @@ from ds_mission.bag import read_bag
 from ds_mission.stack import Monitor, ProcessGroup, StackConfig, node_configs
 from ds_msgs_py.topics import STATE_LABELS
 from ds_policy.policy_file import load_policy
-from ds_sim.config import make_config
+from ds_sim.config import EnvConfig, make_config
 from ds_sim.env import DynamicSoaringEnv
 
 REPO = Path(__file__).resolve().parents[1]
@@ -45,9 +45,10 @@ class EnvFlight:
 
 def env_flight(policy_path: str | Path, seed: int, options: dict[str, Any] | None = None,
                **config: Any) -> EnvFlight:
-    """Fly ``policy_path`` in ``DynamicSoaring-v0`` for the episode of ``seed`` and ``options``."""
+    """Fly ``policy_path`` in ``DynamicSoaring-v0`` (its env config, ``config`` overrides) for the
+    episode of ``seed`` and ``options``."""
     policy = load_policy(policy_path)
-    env = DynamicSoaringEnv(make_config(observation_set=policy.observation_set, **config))
+    env = DynamicSoaringEnv(make_config(EnvConfig.from_dict(policy.metadata["env_config"]), **config))
     obs, _ = env.reset(seed=seed, options=options)
     observations, actions, states = [obs], [], []
     while True:
