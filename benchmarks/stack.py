@@ -66,7 +66,8 @@ def realtime(policy: str, decisions: int, out: Path, rtf: float) -> dict:
                       env={"max_decisions": decisions}, out=out / "realtime")
     r = fly(cfg)
     return {"rtf_set": rtf, "rtf_achieved": r.rtf, "decisions": r.decisions,
-            "deadline_misses": int(r.sim["deadline_misses"]), "failsafe_engagements": int(r.sim["failsafe_engagements"]),
+            "deadline_misses": int(r.sim["deadline_misses"]),
+            "failsafe_engagements": int(r.sim["failsafe_engagements"]),
             "answer_median_ms": float(r.sim["answer_ms_median"]), "answer_p99_ms": float(r.sim["answer_ms_p99"])}
 
 
@@ -163,7 +164,8 @@ def main(argv: list[str] | None = None) -> int:
         for record in (False, True):
             key = f"lockstep_{'one_process' if in_process else 'processes'}{'_recording' if record else ''}"
             figures[key] = f = lockstep(policy, args.decisions, out, in_process, record, args.repeat)
-            print(f"lockstep, {'one process ' if in_process else '5 processes'}{', recording' if record else '           '}: "
+            where = "one process " if in_process else "5 processes"
+            print(f"lockstep, {where}{', recording' if record else '           '}: "
                   f"RTF {f['rtf']:5.1f}x median, {f['rtf_best']:5.1f}x best of {args.repeat}  (state -> action "
                   f"median {f['answer_median_ms']:.2f} ms, p99 {f['answer_p99_ms']:.2f} ms)", flush=True)
     figures["realtime_rtf1"] = rt = realtime(policy, args.realtime_decisions, out, 1.0)

@@ -35,7 +35,6 @@ from ds_msgs_py.topics import (
     RUNNING,
     SIM_STATUS_KEYS,
     SIM_STATUS_NAME,
-    TOPICS,
     MessageError,
     Mission,
     StateSample,
@@ -110,7 +109,8 @@ class MissionNode(StackNode):
         self.pubs["/ds/target"].publish(pack_target(0.0, *self.mission.target))
         tx, ty = self.mission.target
         self.get_logger().info(
-            f"mission {self.cfg.episode}: seed {plan.seed}, psi_t = {math.degrees(float(self.judge.batch.psi_t[0])):.1f} deg, "
+            f"mission {self.cfg.episode}: seed {plan.seed}, "
+            f"psi_t = {math.degrees(float(self.judge.batch.psi_t[0])):.1f} deg, "
             f"w_ref = {float(self.judge.batch.wind_params.w_ref[0]):.2f} m/s, target ({tx:.1f}, {ty:.1f}) m"
             + (f" moving at {self.mission.target_velocity} m/s" if self.moving else "")
             + (f", observation noise {env_config.obs_noise:g}" if env_config.obs_noise > 0 else ""))

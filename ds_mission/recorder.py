@@ -1,15 +1,16 @@
 """Recorder node: every topic of the stack, raw, into a rosbag2 directory with MCAP storage.
 
-Subscribes to each topic of :data:`ds_msgs_py.topics.TOPICS` with the topic's own QoS (latched
+Subscribes to each topic of :data:`ds_msgs_py.topics.TOPICS` (but its own status) with the topic's own QoS (latched
 topics transient-local, so the mission and statuses published before the recorder matched are
 recorded too) and takes the CDR bytes without deserialising them (``raw=True``). Messages are
 logged at their receive time (system clock, ns), as ``ros2 bag record`` does.
 
 Every flush it publishes ``/ds/recorder_status`` with the messages on record per topic (the
-launcher waits for the recorder to catch up before it stops the stack). The bag is written in chunks of ``chunk_bytes`` that are also closed every ``flush_period``
-seconds of wall clock, so a recorder killed with SIGKILL leaves a file from which the ``mcap``
-reader recovers everything up to the last flush (:func:`ds_mission.bag.read_bag`). SIGINT and
-SIGTERM shut the node down cleanly and finalise the bag (summary, footer, ``metadata.yaml``).
+launcher waits for the recorder to catch up before it stops the stack). The bag is written in
+chunks of ``chunk_bytes`` that are also closed every ``flush_period`` seconds of wall clock, so
+a recorder killed with SIGKILL leaves a file from which the ``mcap`` reader recovers everything
+up to the last flush (:func:`ds_mission.bag.read_bag`). SIGINT and SIGTERM shut the node down
+cleanly and finalise the bag (summary, footer, ``metadata.yaml``).
 """
 
 from __future__ import annotations

@@ -41,7 +41,6 @@ from ds_msgs_py.topics import (
     SIM,
     SIM_STATUS_KEYS,
     SIM_STATUS_NAME,
-    TOPICS,
     Status,
     unpack_status,
 )

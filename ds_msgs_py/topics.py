@@ -87,7 +87,8 @@ TOPICS: dict[str, TopicSpec] = _topics(
     TopicSpec("/clock", Clock, STREAM_QOS, SIM, (RECORDER,),
               "simulation time, every t_sim step"),
     TopicSpec("/ds/state", Odometry, STREAM_QOS, SIM, (RECORDER,),
-              "position (world), wind-axes attitude (FLU, roll = -phi, pitch = -theta, yaw = psi), airspeed u in twist.linear.x"),
+              "position (world), wind-axes attitude (FLU, roll = -phi, pitch = -theta, yaw = psi), "
+              "airspeed u in twist.linear.x"),
     TopicSpec("/ds/state_vector", Float64MultiArray, STREAM_QOS, SIM, (OBSERVATION, MISSION, RECORDER),
               "u,theta,psi,x,y,z,phi,CL,t,step (SI, rad) every t_sim step"),
     TopicSpec("/ds/wind", Vector3Stamped, STREAM_QOS, SIM, (OBSERVATION, RECORDER),
@@ -182,7 +183,8 @@ def unpack_state_vector(msg: Float64MultiArray, require_finite: bool = True) -> 
     dims = msg.layout.dim
     if len(dims) != 1 or dims[0].label != STATE_LAYOUT_LABEL:
         labels = [d.label for d in dims]
-        raise MessageError(f"/ds/state_vector: layout must be one dimension labelled {STATE_LAYOUT_LABEL!r}, got {labels}")
+        raise MessageError(f"/ds/state_vector: layout must be one dimension labelled {STATE_LAYOUT_LABEL!r}, "
+                           f"got {labels}")
     data = np.asarray(msg.data, dtype=np.float64)
     if data.shape != (len(STATE_LABELS),):
         raise MessageError(f"/ds/state_vector: expected {len(STATE_LABELS)} values, got {data.size}")
@@ -385,7 +387,8 @@ def unpack_action(msg: Vector3Stamped, action_map: ActionMap) -> tuple[int, floa
     v = msg.vector
     _finite("/ds/action", "phi and C_L", [v.x, v.y, v.z])
     if abs(v.x) > action_map.bank_limit * (1 + 1e-9):
-        raise MessageError(f"/ds/action: |phi| = {abs(v.x):.4f} rad beyond the bank limit {action_map.bank_limit:.4f} rad")
+        raise MessageError(f"/ds/action: |phi| = {abs(v.x):.4f} rad beyond the bank limit "
+                           f"{action_map.bank_limit:.4f} rad")
     if not action_map.cl_min - 1e-9 <= v.y <= action_map.cl_max + 1e-9:
         raise MessageError(f"/ds/action: C_L = {v.y} outside [{action_map.cl_min}, {action_map.cl_max}]")
     return stamp_ns(msg.header.stamp), v.x, v.y

@@ -32,7 +32,6 @@ from ds_msgs_py.node_tools import GatedPublisher, StackNode, declare_config, pub
 from ds_msgs_py.topics import (
     CORE_ROLES,
     POLICY_STATUS_NAME,
-    TOPICS,
     ActionMap,
     MessageError,
     Status,

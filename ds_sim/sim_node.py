@@ -39,7 +39,6 @@ from ds_msgs_py.topics import (
     CORE_ROLES,
     POLICY,
     SIM_STATUS_NAME,
-    TOPICS,
     ActionMap,
     MessageError,
     Status,

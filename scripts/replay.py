@@ -40,7 +40,8 @@ def main(argv: list[str] | None = None) -> int:
         print(f"replay: {args.bag} holds no messages" + (f" on {args.topics}" if args.topics else ""))
         return 1
     span = (records[-1].log_time_ns - records[0].log_time_ns) * 1e-9
-    print(f"replaying {len(records)} messages ({span:.2f} s recorded{', cut short' if not is_finalized(args.bag) else ''}) "
+    cut = "" if is_finalized(args.bag) else ", cut short"
+    print(f"replaying {len(records)} messages ({span:.2f} s recorded{cut}) "
           f"{'as fast as possible' if args.fast else f'at rate {args.rate:g}'}", flush=True)
     rclpy.init()
     try:
