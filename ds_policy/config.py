@@ -208,3 +208,27 @@ def config_from_dict(data: dict[str, Any]) -> TrainConfig:
         else:
             kwargs[key] = value
     return TrainConfig(**kwargs)
+
+
+# The shipped default policy: three PPO stages, each starting from the previous one's networks
+# (``scripts/train_default_policy.py`` runs them; stage name -> (profile, overrides)).
+DEFAULT_POLICY_STAGES: dict[str, tuple[str, list[str]]] = {
+    "a": ("ppo", []),
+    "b": ("ppo_finetune", []),
+    "c": ("ppo_finetune", ["total_steps=25000000", "ppo.entropy_coef=0", "network.log_std_min=-3",
+                           "ppo.learning_rate=5e-5", "ppo.final_learning_rate=5e-6",
+                           "env.weak_wind_fraction=0.2", "env.psi_t_edge_fraction=0.2"]),
+}
+
+
+def stage_command(root: str, name: str, resume: bool = False) -> list[str]:
+    """The ``python -m ds_policy.train`` arguments of stage ``name`` under run root ``root``."""
+    profile, overrides = DEFAULT_POLICY_STAGES[name]
+    names = list(DEFAULT_POLICY_STAGES)
+    command = ["--config", profile, "--run-dir", f"{root}/{name}"]
+    if resume:
+        command.append("--resume")
+    elif names.index(name) > 0:
+        command += ["--init-from", f"{root}/{names[names.index(name) - 1]}/last.ckpt"]
+    return command + overrides
+

@@ -1,10 +1,12 @@
 """A shipped policy's card: how it was trained and how it does, as Markdown and JSON.
 
-    python -m ds_policy.policy_card ds_policy/policies/default.pt --report DIR --out ds_policy/policies/default
+    python -m ds_policy.policy_card ds_policy/policies/default.pt --report DIR --out ds_policy/policies/default \
+        [--stages runs/default]
 
 ``DIR`` is the output of ``python -m ds_mission.evaluate --policy <file> --suite test --out DIR``.
-The card quotes the policy's own metadata (training command, stages, steps, wall time, the
-selection evaluations during training) and the test report's headline numbers (success, crash
+The card quotes the policy's own metadata (training command, steps, wall time, the selection
+evaluations during training); with ``--stages ROOT`` it lists every stage of
+``DEFAULT_POLICY_STAGES`` with the steps and minutes of its ``ROOT/<stage>/log.csv`` and the test report's headline numbers (success, crash
 and timeout rates with Wilson intervals, success by psi_t and w_ref bins). It writes
 ``<out>.md`` and ``<out>.json``.
 """
@@ -12,10 +14,12 @@ and timeout rates with Wilson intervals, success by psi_t and w_ref bins). It wr
 from __future__ import annotations
 
 import argparse
+import csv
 import json
 from pathlib import Path
 from typing import Any
 
+from ds_policy.config import DEFAULT_POLICY_STAGES, stage_command
 from ds_policy.policy_file import read_metadata
 
 
@@ -23,15 +27,27 @@ def _pct(value: float) -> str:
     return f"{100 * value:.1f} %"
 
 
-def card(policy_path: Path, report: dict[str, Any], report_dir: str) -> tuple[str, dict[str, Any]]:
+def stage_history(root: Path) -> list[dict[str, Any]]:
+    """Command, final step and cumulative minutes of each default-policy stage under ``root``."""
+    out = []
+    for name in DEFAULT_POLICY_STAGES:
+        rows = list(csv.DictReader((root / name / "log.csv").open()))
+        out.append({"command": "python -m ds_policy.train " + " ".join(stage_command(str(root), name)),
+                    "steps": int(rows[-1]["step"]), "minutes_at_end": float(rows[-1]["minutes"])})
+    return out
+
+
+def card(policy_path: Path, report: dict[str, Any], report_dir: str,
+         stages: list[dict[str, Any]] | None = None) -> tuple[str, dict[str, Any]]:
     meta = read_metadata(policy_path)
     training = meta["training"]
     test = report["suites"]["test"]
     first = test["policies"][0]
-    stages = training.get("stages", [{"command": training["command"], "steps": training["steps"]}])
+    stages = stages or [{"command": training["command"], "steps": training["steps"]}]
+    total_steps = sum(s["steps"] for s in stages)
     numbers = {
         "policy": str(policy_path), "algorithm": meta["algorithm"], "observation_set": meta["observation_set"],
-        "reward": meta["reward"], "training_steps": training["steps"], "training_wall_time_s": training["wall_time_s"],
+        "reward": meta["reward"], "training_steps": total_steps, "training_wall_time_s": training["wall_time_s"],
         "stages": stages, "test": {k: first[k] for k in ("success", "crash", "timeout", "crash_reasons")},
         "test_command": report["command"], "test_seed": report["seed"], "episodes": first["episodes"],
         "by_bin": test["by_bin"], "selection_evaluations": training.get("evaluations", []),
@@ -40,12 +56,13 @@ def card(policy_path: Path, report: dict[str, Any], report_dir: str) -> tuple[st
         f"# Policy card: `{policy_path.name}`",
         "",
         f"{meta['algorithm'].upper()}, observation set {meta['observation_set']}, reward {meta['reward']}; "
-        f"{training['steps'] / 1e6:.1f} M environment steps, {training['wall_time_s'] / 60:.0f} min of training "
-        f"on this 2-core CPU machine (wall time, all stages).",
+        f"{total_steps / 1e6:.1f} M environment steps, {training['wall_time_s'] / 60:.0f} min of training "
+        f"on this 2-core CPU machine (wall time, all stages; the exported network is from step "
+        f"{training['steps'] / 1e6:.1f} M of the last stage).",
         "",
         "## Training",
         "",
-        *[f"{i + 1}. `{s['command']}`" for i, s in enumerate(stages)],
+        *[f"{i + 1}. `{s['command']}` ({s['steps'] / 1e6:.1f} M steps)" for i, s in enumerate(stages)],
         "",
         "## Test (the paper's test distribution, fixed seeds)",
         "",
@@ -75,9 +92,11 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("policy", type=Path)
     parser.add_argument("--report", type=Path, required=True, help="a ds_mission.evaluate --suite test output folder")
     parser.add_argument("--out", type=Path, required=True, help="output path without suffix")
+    parser.add_argument("--stages", type=Path, default=None, help="run root of the default-policy stages")
     args = parser.parse_args(argv)
     report = json.loads((args.report / "report.json").read_text())
-    text, numbers = card(args.policy, report, str(args.report))
+    stages = stage_history(args.stages) if args.stages else None
+    text, numbers = card(args.policy, report, str(args.report), stages)
     args.out.with_suffix(".md").write_text(text)
     args.out.with_suffix(".json").write_text(json.dumps(numbers, indent=1))
     print(f"wrote {args.out.with_suffix('.md')} and {args.out.with_suffix('.json')}")

@@ -22,35 +22,18 @@ import subprocess
 import sys
 from pathlib import Path
 
-STAGES: dict[str, tuple[str, list[str]]] = {
-    "a": ("ppo", []),
-    "b": ("ppo_finetune", []),
-    "c": ("ppo_finetune", ["total_steps=25000000", "ppo.entropy_coef=0", "network.log_std_min=-3",
-                           "ppo.learning_rate=5e-5", "ppo.final_learning_rate=5e-6",
-                           "env.weak_wind_fraction=0.2", "env.psi_t_edge_fraction=0.2"]),
-}
-
-
-def stage_command(root: Path, name: str, resume: bool) -> list[str]:
-    profile, overrides = STAGES[name]
-    command = [sys.executable, "-m", "ds_policy.train", "--config", profile, "--run-dir", str(root / name)]
-    previous = list(STAGES)[list(STAGES).index(name) - 1] if name != "a" else None
-    if resume:
-        command.append("--resume")
-    elif previous is not None:
-        command += ["--init-from", str(root / previous / "last.ckpt")]
-    return command + overrides
-
+from ds_policy.config import DEFAULT_POLICY_STAGES, stage_command
 
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--root", type=Path, default=Path("runs/default"))
-    parser.add_argument("--from-stage", choices=list(STAGES), default="a")
+    parser.add_argument("--from-stage", choices=list(DEFAULT_POLICY_STAGES), default="a")
     parser.add_argument("--resume", action="store_true", help="resume the first stage run from its last.ckpt")
     args = parser.parse_args()
-    names = list(STAGES)[list(STAGES).index(args.from_stage):]
+    names = list(DEFAULT_POLICY_STAGES)[list(DEFAULT_POLICY_STAGES).index(args.from_stage):]
     for i, name in enumerate(names):
-        command = stage_command(args.root, name, resume=args.resume and i == 0)
+        command = [sys.executable, "-m", "ds_policy.train",
+                   *stage_command(str(args.root), name, resume=args.resume and i == 0)]
         print("stage", name, ":", " ".join(command), flush=True)
         code = subprocess.call(command)
         if code != 0:
