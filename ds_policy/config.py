@@ -218,6 +218,10 @@ DEFAULT_POLICY_STAGES: dict[str, tuple[str, list[str]]] = {
     "c": ("ppo_finetune", ["total_steps=25000000", "ppo.entropy_coef=0", "network.log_std_min=-3",
                            "ppo.learning_rate=5e-5", "ppo.final_learning_rate=5e-6",
                            "env.weak_wind_fraction=0.2", "env.psi_t_edge_fraction=0.2"]),
+    # the weak spot after c: downwind targets in weak wind; sample the ends and weak wind harder
+    "d": ("ppo_finetune", ["total_steps=40000000", "ppo.entropy_coef=0", "network.log_std_min=-3",
+                           "ppo.learning_rate=3e-5", "ppo.final_learning_rate=3e-6",
+                           "env.weak_wind_fraction=0.4", "env.psi_t_edge_fraction=0.5"]),
 }
 
 

@@ -5,8 +5,8 @@
 
 ``DIR`` is the output of ``python -m ds_mission.evaluate --policy <file> --suite test --out DIR``.
 The card quotes the policy's own metadata (training command, steps, wall time, the selection
-evaluations during training); with ``--stages ROOT`` it lists every stage of
-``DEFAULT_POLICY_STAGES`` with the steps and minutes of its ``ROOT/<stage>/log.csv`` and the test report's headline numbers (success, crash
+evaluations during training); with ``--stages ROOT [--through STAGE]`` it lists the
+stages of ``DEFAULT_POLICY_STAGES`` with the steps and minutes of their ``ROOT/<stage>/log.csv`` and the test report's headline numbers (success, crash
 and timeout rates with Wilson intervals, success by psi_t and w_ref bins). It writes
 ``<out>.md`` and ``<out>.json``.
 """
@@ -27,10 +27,12 @@ def _pct(value: float) -> str:
     return f"{100 * value:.1f} %"
 
 
-def stage_history(root: Path) -> list[dict[str, Any]]:
-    """Command, final step and cumulative minutes of each default-policy stage under ``root``."""
+def stage_history(root: Path, through: str) -> list[dict[str, Any]]:
+    """Command, final step and cumulative minutes of the default-policy stages under ``root``
+    up to and including ``through``."""
     out = []
-    for name in DEFAULT_POLICY_STAGES:
+    names = list(DEFAULT_POLICY_STAGES)
+    for name in names[: names.index(through) + 1]:
         rows = list(csv.DictReader((root / name / "log.csv").open()))
         out.append({"command": "python -m ds_policy.train " + " ".join(stage_command(str(root), name)),
                     "steps": int(rows[-1]["step"]), "minutes_at_end": float(rows[-1]["minutes"])})
@@ -93,9 +95,11 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--report", type=Path, required=True, help="a ds_mission.evaluate --suite test output folder")
     parser.add_argument("--out", type=Path, required=True, help="output path without suffix")
     parser.add_argument("--stages", type=Path, default=None, help="run root of the default-policy stages")
+    parser.add_argument("--through", choices=list(DEFAULT_POLICY_STAGES), default=list(DEFAULT_POLICY_STAGES)[-1],
+                        help="the stage the policy comes from")
     args = parser.parse_args(argv)
     report = json.loads((args.report / "report.json").read_text())
-    stages = stage_history(args.stages) if args.stages else None
+    stages = stage_history(args.stages, args.through) if args.stages else None
     text, numbers = card(args.policy, report, str(args.report), stages)
     args.out.with_suffix(".md").write_text(text)
     args.out.with_suffix(".json").write_text(json.dumps(numbers, indent=1))

@@ -1,4 +1,4 @@
-"""Train the shipped default policy: three PPO stages, each continuing the last one's networks.
+"""Train the shipped default policy: four PPO stages, each continuing the last one's networks.
 
     OMP_NUM_THREADS=1 python scripts/train_default_policy.py --root runs/default [--from-stage b]
 
@@ -8,6 +8,8 @@ Stage B (``ppo_finetune``): the full psi_t range from the start, 131k samples pe
 (T = 128, minibatch 8192), lr 1e-4 -> 1e-5.
 Stage C (``ppo_finetune`` with overrides): no entropy bonus, log-std floor -3,
 lr 5e-5 -> 5e-6, oversampling shares 0.2 / 0.2.
+Stage D: the weak spot after C (downwind targets in weak wind): weak-wind share 0.4, psi_t-edge
+share 0.5, lr 3e-5 -> 3e-6.
 
 Each stage writes ``<root>/<stage>/`` (log.csv, last.ckpt, best.pt, final.pt); a stage that is
 interrupted resumes with ``--from-stage <stage> --resume``. The best policy of the last stage
