@@ -47,9 +47,10 @@ def card(policy_path: Path, report: dict[str, Any], report_dir: str,
     first = test["policies"][0]
     stages = stages or [{"command": training["command"], "steps": training["steps"]}]
     total_steps = sum(s["steps"] for s in stages)
+    steps_at_export = sum(s["steps"] for s in stages[:-1]) + training["steps"]
     numbers = {
         "policy": str(policy_path), "algorithm": meta["algorithm"], "observation_set": meta["observation_set"],
-        "reward": meta["reward"], "training_steps": total_steps, "training_wall_time_s": training["wall_time_s"],
+        "reward": meta["reward"], "training_steps": steps_at_export, "training_steps_all_stages": total_steps, "training_wall_time_s": training["wall_time_s"],
         "stages": stages, "test": {k: first[k] for k in ("success", "crash", "timeout", "crash_reasons")},
         "test_command": report["command"], "test_seed": report["seed"], "episodes": first["episodes"],
         "by_bin": test["by_bin"], "selection_evaluations": training.get("evaluations", []),
@@ -58,9 +59,10 @@ def card(policy_path: Path, report: dict[str, Any], report_dir: str,
         f"# Policy card: `{policy_path.name}`",
         "",
         f"{meta['algorithm'].upper()}, observation set {meta['observation_set']}, reward {meta['reward']}; "
-        f"{total_steps / 1e6:.1f} M environment steps, {training['wall_time_s'] / 60:.0f} min of training "
-        f"on this 2-core CPU machine (wall time, all stages; the exported network is from step "
-        f"{training['steps'] / 1e6:.1f} M of the last stage).",
+        f"the exported network is from {steps_at_export / 1e6:.1f} M environment steps and "
+        f"{training['wall_time_s'] / 60:.0f} min (wall time) of training on this 2-core CPU machine "
+        f"(step {training['steps'] / 1e6:.1f} M of the last of {len(stages)} stage(s), which ran "
+        f"{total_steps / 1e6:.1f} M steps in all).",
         "",
         "## Training",
         "",
