@@ -322,9 +322,9 @@ def unpack_observation(msg: JointState, features: tuple[str, ...], clip: float) 
 class ActionMap:
     """The policy's action map: phi = bank_limit a[0], C_L = cl_min + (cl_max - cl_min)/2 (a[1] + 1).
 
-    :meth:`to_action` inverts it so that the simulator's forward map gives back exactly the
-    (phi, C_L) it was sent: an action crosses the message in physical units without changing
-    the flight by a single bit.
+    The policy node sends (phi, C_L) computed exactly as ``SoaringBatch.set_controls`` computes
+    them, and the simulator holds them with ``SoaringBatch.set_physical_controls``: an action
+    crosses the message in physical units without changing the flight by a single bit.
     """
 
     bank_limit: float  # rad
@@ -350,27 +350,6 @@ class ActionMap:
         """Action in [-1, 1]^2 -> (phi rad, C_L), computed as ``SoaringBatch.set_controls`` does."""
         a = np.asarray(action, dtype=np.float64)
         return float(self.bank_limit * a[0]), float(self.cl_min + self.cl_half_span * (a[1] + 1.0))
-
-    def to_action(self, bank: float, lift_coefficient: float) -> np.ndarray:
-        """(phi, C_L) -> the action (2,) float64 whose forward map reproduces them exactly."""
-        a0 = _exact_inverse(bank, lambda a: self.bank_limit * a, bank / self.bank_limit)
-        # C_L = cl_min + h u with u = a + 1: find u first (a + 1 rounds, a - 1 does not lose it back)
-        u = _exact_inverse(lift_coefficient, lambda v: self.cl_min + self.cl_half_span * v,
-                           (lift_coefficient - self.cl_min) / self.cl_half_span)
-        return np.array([a0, u - 1.0])
-
-
-def _exact_inverse(target: float, forward: Any, guess: float) -> float:
-    """The float within 8 ulps of ``guess`` that ``forward`` maps to ``target`` exactly, else ``guess``."""
-    if forward(guess) == target:
-        return guess
-    down = up = guess
-    for _ in range(8):
-        down, up = math.nextafter(down, -math.inf), math.nextafter(up, math.inf)
-        for candidate in (down, up):
-            if forward(candidate) == target:
-                return candidate
-    return guess
 
 
 def pack_action(stamp: Time, bank: float, lift_coefficient: float) -> Vector3Stamped:

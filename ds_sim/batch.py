@@ -73,6 +73,7 @@ class SoaringBatch:
         self.episode = np.full(n, -1, dtype=np.int64)
         self.clipped_actions = np.zeros(n, dtype=np.int64)
         self.oversampled = np.zeros(n, dtype=bool)
+        self.last_clipped = np.zeros(n, dtype=bool)
         self.wind = self.wind_field.sample(self.wind_params, *self.state[3:])
         self.kin = Kinematics.of(self.state, self.wind)
 
@@ -207,8 +208,19 @@ class SoaringBatch:
         (phi = 80 deg a[0], C_L = -0.2 + 0.85 (a[1] + 1))."""
         action = self.check_actions(action)
         g = self.glider
-        self.bank = self.bank_limit * action[:, 0]
-        self.lift_coefficient = g.cl_min + self.cl_half_span * (action[:, 1] + 1.0)
+        self.set_physical_controls(self.bank_limit * action[:, 0], g.cl_min + self.cl_half_span * (action[:, 1] + 1.0))
+
+    def set_physical_controls(self, bank: np.ndarray, lift_coefficient: np.ndarray) -> None:
+        """Hold bank angle phi (rad) and lift coefficient C_L, arrays of shape (B,), for the next
+        decision (what a step-level driver such as the ROS simulator node sends). Values are
+        saturated at the glider's limits; non-finite values raise ``ValueError``."""
+        g = self.glider
+        bank = np.asarray(bank, dtype=np.float64).reshape(self.num_envs)
+        lift_coefficient = np.asarray(lift_coefficient, dtype=np.float64).reshape(self.num_envs)
+        if not (np.isfinite(bank).all() and np.isfinite(lift_coefficient).all()):
+            raise ValueError(f"non-finite controls: bank {bank.tolist()}, C_L {lift_coefficient.tolist()}")
+        self.bank = np.clip(bank, -self.bank_limit, self.bank_limit)
+        self.lift_coefficient = np.clip(lift_coefficient, g.cl_min, g.cl_max)
         self._controls = AeroControls.from_controls(self.bank, self.lift_coefficient, g)
 
     def begin_decision(self) -> None:

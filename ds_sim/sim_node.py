@@ -109,7 +109,7 @@ class SimulatorNode(StackNode):
         self._created = time.monotonic()
         self._asked_at = 0.0  # wall clock when the current decision's state went out
         self._asked_stamp = -1  # its stamp (ns): the stamp of the action that answers it
-        self._answer: tuple[int, np.ndarray] | None = None  # newest valid (stamp ns, action)
+        self._answer: tuple[int, np.ndarray] | None = None  # newest valid (stamp ns, (phi rad, C_L))
         self._watchdog = self.create_timer(0.05, self._check)
         self._ticker = None
         self._publish_status()
@@ -131,8 +131,8 @@ class SimulatorNode(StackNode):
         g = config.glider
         self.k = g.steps_per_decision
         self.action_map = ActionMap.from_glider(g)
-        self.fallback = self.action_map.to_action(0.0, g.cl_best_glide)
-        self.held = self.action_map.to_action(float(batch.bank[0]), float(batch.lift_coefficient[0]))
+        self.fallback = np.array([0.0, g.cl_best_glide])  # (phi rad, C_L)
+        self.held = np.array([batch.bank[0], batch.lift_coefficient[0]])
         self.last_fresh = 0.0  # s: decision time answered by the newest valid action
         self.get_logger().info(
             f"mission {mission.episode} (seed {mission.seed}): {self.cfg.mode}"
@@ -184,7 +184,7 @@ class SimulatorNode(StackNode):
             return
         if self._answer is not None and stamp < self._answer[0]:
             return  # older than what we hold
-        self._answer = (stamp, self.action_map.to_action(bank, lift))
+        self._answer = (stamp, np.array([bank, lift]))
         if stamp == self._asked_stamp:
             self.answer_wall_s.append(time.monotonic() - self._asked_at)
             if self.cfg.mode == LOCKSTEP:
@@ -193,8 +193,8 @@ class SimulatorNode(StackNode):
                 self._ticker = self.create_timer(self.batch.glider.t_sim / self.cfg.rtf, self._tick)
 
     def _controls(self) -> np.ndarray:
-        """The action for the decision that starts now: the policy's timely answer, else the held
-        command, else (after ``failsafe_timeout``) the fallback law."""
+        """(phi rad, C_L) for the decision that starts now: the policy's timely answer, else the
+        held command, else (after ``failsafe_timeout``) the fallback law."""
         now = float(self.batch.time[0])
         timely = self._answer is not None and self._answer[0] == self._asked_stamp
         if self._answer is not None:  # the newest valid command is the one held
@@ -222,7 +222,8 @@ class SimulatorNode(StackNode):
 
     # ------------------------------------------------------------------ stepping
     def _begin(self) -> None:
-        self.batch.set_controls(self._controls()[None])
+        bank, lift_coefficient = self._controls()
+        self.batch.set_physical_controls(np.array([bank]), np.array([lift_coefficient]))
         self.batch.begin_decision()
 
     def _physics_step(self) -> None:

@@ -68,17 +68,19 @@ def test_stamps_are_nanosecond_exact():
     assert t.stamp_ns(stamp) == 12_345_678_901
 
 
-def test_action_map_inverse_reproduces_controls_bit_for_bit():
+def test_physical_controls_reproduce_the_action_map_bit_for_bit():
     glider = make_config().glider
     amap = t.ActionMap.from_glider(glider)
     batch = SoaringBatch(make_config(), 1)
+    direct = SoaringBatch(make_config(), 1)
     rng = np.random.default_rng(0)
     for a in rng.uniform(-1, 1, (2000, 2)).astype(np.float32):
         phi, cl = amap.to_controls(a)
-        batch.set_controls(amap.to_action(phi, cl)[None])
-        direct = SoaringBatch(make_config(), 1)
+        batch.set_physical_controls(np.array([phi]), np.array([cl]))
         direct.set_controls(a.astype(np.float64)[None])
         assert batch.bank[0] == direct.bank[0] == phi and batch.lift_coefficient[0] == direct.lift_coefficient[0] == cl
+    with pytest.raises(ValueError, match="non-finite controls"):
+        batch.set_physical_controls(np.array([math.nan]), np.array([0.5]))
 
 
 def test_action_unpack_refuses_nan_and_out_of_limits():
