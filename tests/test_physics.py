@@ -8,11 +8,10 @@ import gymnasium as gym
 import numpy as np
 import pytest
 
-import ds_sim
-from ds_sim.config import GliderParams, make_config
+import ds_sim  # noqa: F401  (registers DynamicSoaring-v0)
+from ds_sim.config import GliderParams, WindModulation, make_config
 from ds_sim.dynamics import AeroControls, Kinematics, energy, euler_step, harvest_rate, state_derivative
 from ds_sim.wind import LinearProfile, LogisticShear, LogProfile, ModulatedLogisticShear, WindParams
-from ds_sim.config import WindModulation
 
 DATA = Path(__file__).parent / "data"
 G = GliderParams()
