@@ -28,6 +28,7 @@ setup(
         "rosbags==0.11.9",
         "mcap==1.6.0",
         "casadi==3.8.2",
+        "numba==0.68.1",
         "ray[default]==2.61.0",
         "tqdm>=4.66",
     ],

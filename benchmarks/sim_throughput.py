@@ -4,8 +4,10 @@
 
 Measures the native batched env (``gymnasium.make_vec(..., vectorization_mode="vector_entry_point")``)
 at N = 1, 64, 1024, 8192 with a fixed gentle action (episodes end and auto-reset as in training),
-the single env (one 2000-decision episode), and the cost of the arithmetic alone: the
-trigonometric and elementwise numpy calls one physics step needs, timed in isolation at N = 8192.
+the single env (one 2000-decision episode), the engine (``SoaringBatch.step`` + observations +
+resets, no Gymnasium bookkeeping) with the compiled kernel and with the numpy path, and the cost of
+the arithmetic alone at N = 8192: the compiled kernel's k physics steps, and the trigonometric
+and elementwise numpy calls of the numpy path, each timed in isolation.
 """
 
 from __future__ import annotations
@@ -41,6 +43,23 @@ def vector_rate(n: int, seconds: float) -> float:
     return n * steps / (time.perf_counter() - start)
 
 
+def engine_rate(n: int, seconds: float, compiled: bool) -> float:
+    batch = SoaringBatch(make_config(), n, compiled=compiled)
+    batch.seed(list(range(n)))
+    batch.reset_slots(np.arange(n))
+    actions = gentle_actions(n)
+    steps, start = 0, time.perf_counter()
+    while time.perf_counter() - start < seconds:
+        result = batch.step(actions)
+        batch.observe()
+        done = np.flatnonzero(result["terminated"] | result["truncated"])
+        if done.size:
+            batch.reset_slots(done)
+            batch.observe(done)
+        steps += 1
+    return n * steps / (time.perf_counter() - start)
+
+
 def single_episode_seconds() -> tuple[float, int]:
     env = gym.make("DynamicSoaring-v0", max_decisions=2000)
     env.reset(seed=0, options={"state": {"z": 3000.0}, "target": {"x": 1e6, "y": 0.0}, "w_ref": 0.0})
@@ -67,14 +86,25 @@ def arithmetic_floor(n: int = 8192, repeats: int = 200) -> dict[str, float]:
         start = time.perf_counter()
         for _ in range(repeats):
             fn()
-        return k * (time.perf_counter() - start) / repeats
+        return (time.perf_counter() - start) / repeats
 
-    trig = timed(lambda: (np.cos(state[1]), np.sin(state[1]), np.cos(state[2]), np.sin(state[2])))
-    wind_eval = timed(lambda: batch.wind_field.sample(batch.wind_params, state[3], state[4], state[5]))
-    kinematics = timed(lambda: Kinematics.of(state, wind))
-    derivative = timed(lambda: state + cfg.glider.t_sim * state_derivative(state, controls, wind, 9.81))
-    return {"trig (4 per step)": trig, "wind sample": wind_eval, "kinematics (incl. trig)": kinematics,
-            "derivative + Euler update (incl. kinematics)": derivative}
+    start_state, start_time = batch.state.copy(), batch.time.copy()
+
+    def compiled_decision() -> None:  # from the same start every time
+        batch.state[:], batch.time[:] = start_state, start_time
+        batch.begin_decision()
+        batch._advance_compiled(k)
+
+    batch.set_physical_controls(np.zeros(n), np.full(n, 0.9))
+    kernel = timed(compiled_decision)
+    trig = k * timed(lambda: (np.cos(state[1]), np.sin(state[1]), np.cos(state[2]), np.sin(state[2])))
+    wind_eval = k * timed(lambda: batch.wind_field.sample(batch.wind_params, state[3], state[4], state[5]))
+    kinematics = k * timed(lambda: Kinematics.of(state, wind))
+    derivative = k * timed(lambda: state + cfg.glider.t_sim * state_derivative(state, controls, wind, 9.81))
+    return {"compiled: k Euler steps, end checks, then wind + kinematics at the end": kernel,
+            "numpy: trig (4 per step)": trig, "numpy: wind sample": wind_eval,
+            "numpy: kinematics (incl. trig)": kinematics,
+            "numpy: derivative + Euler update (incl. kinematics)": derivative}
 
 
 def main() -> None:
@@ -85,6 +115,9 @@ def main() -> None:
     for n in (1, 64, 1024, 8192):
         rate = vector_rate(n, args.seconds)
         print(f"  N = {n:5d}: {rate / 1e6:8.3f} M decision steps/s  ({4 * rate / 1e6:7.2f} M physics steps/s)")
+    for compiled in (True, False):
+        rate = engine_rate(8192, args.seconds, compiled)
+        print(f"engine, {'compiled kernel' if compiled else 'numpy path     '}, N = 8192: {rate / 1e6:8.3f} M decision steps/s")
     seconds, steps = single_episode_seconds()
     print(f"single env: one {steps}-decision episode in {seconds:.3f} s ({steps / seconds:.0f} decision steps/s)")
     floor = arithmetic_floor()

@@ -15,9 +15,10 @@ from typing import Any
 import numpy as np
 
 from ds_msgs_py.topics import StateSample
-from ds_sim.batch import CRASH_REASONS, SoaringBatch
+from ds_sim.batch import SoaringBatch
 from ds_sim.config import EnvConfig
 from ds_sim.dynamics import energy
+from ds_sim.outcomes import CRASH_REASONS
 
 _ALTITUDE, _AIRSPEED, _STEEP, _NONFINITE = (str(r) for r in CRASH_REASONS[1:5])
 

@@ -28,23 +28,31 @@ from ds_sim.dynamics import (
     harvest_rate,
     load_factor,
 )
+from ds_sim.kernel import advance_logistic
 from ds_sim.observations import build_observation, observation_spec
+from ds_sim.outcomes import (
+    AIRSPEED,
+    ALTITUDE,
+    CRASH,
+    CRASH_REASONS,
+    NONFINITE,
+    OUTCOMES,
+    RUNNING,
+    STEEP,
+    SUCCESS,
+    TIMEOUT,
+)
 from ds_sim.rewards import RewardFunction, RewardTerms
 from ds_sim.scenario import DRAWS_PER_RESET, Scenario, apply_options, sample_scenarios, validate_options
-from ds_sim.wind import WindParams, make_wind_field
-
-OUTCOMES = np.array(["", "success", "crash", "timeout"])
-RUNNING, SUCCESS, CRASH, TIMEOUT = 0, 1, 2, 3
-CRASH_REASONS = np.array(
-    ["", "altitude below z_min", "airspeed at or below u_min", "flight-path angle beyond theta_limit", "non-finite state"]
-)
-_ALTITUDE, _AIRSPEED, _STEEP, _NONFINITE = 1, 2, 3, 4
+from ds_sim.wind import LogisticShear, WindParams, make_wind_field
 
 
 class SoaringBatch:
     """B glider episodes advanced together; see the module docstring for the episode rules."""
 
-    def __init__(self, config: EnvConfig, num_envs: int) -> None:
+    def __init__(self, config: EnvConfig, num_envs: int, compiled: bool | None = None) -> None:
+        """``compiled``: integrate with the numba kernel of :mod:`ds_sim.kernel` (only for the
+        logistic layer; None, the default, uses it there) or with the numpy path."""
         config.validate()
         if num_envs < 1:
             raise ValueError(f"num_envs must be >= 1, got {num_envs}")
@@ -53,6 +61,10 @@ class SoaringBatch:
         self.glider = config.glider
         self.spec = observation_spec(config)
         self.wind_field = make_wind_field(config)
+        kernel_fits = isinstance(self.wind_field, LogisticShear)
+        if compiled and not kernel_fits:
+            raise ValueError(f"the compiled kernel integrates the logistic layer only, not wind={config.wind!r}")
+        self.compiled = kernel_fits if compiled is None else compiled
         self.reward_fn = RewardFunction(config)
         self.ranges: ScenarioRanges = config.scenario
         self.bank_limit = math.radians(self.glider.bank_limit_deg)
@@ -147,7 +159,8 @@ class SoaringBatch:
             slots = range(self.num_envs) if index is None else index
             noise = self.config.obs_noise * np.stack([self.rngs[i].standard_normal(self.spec.size) for i in slots])
         obs = build_observation(self.spec, state, wind, tx[sel], ty[sel], noise, kin)
-        return np.nan_to_num(obs, nan=0.0, posinf=self.spec.clip, neginf=-self.spec.clip)
+        np.copyto(obs, 0.0, where=np.isnan(obs))  # infinities were clipped to +-clip already
+        return obs
 
     def describe(self, index: np.ndarray | None = None) -> dict[str, Any]:
         """Info entries of the current state (arrays over the slots)."""
@@ -189,17 +202,18 @@ class SoaringBatch:
         action = np.asarray(action, dtype=np.float64)
         if action.shape != (self.num_envs, 2):
             raise ValueError(f"actions must have shape ({self.num_envs}, 2), got {action.shape}")
-        finite = np.isfinite(action).all(axis=1)
-        if not finite.all():
-            i = int(np.flatnonzero(~finite)[0])
+        if not np.isfinite(action).all():
+            i = int(np.flatnonzero(~np.isfinite(action).all(axis=1))[0])
             raise ValueError(
                 f"non-finite action {action[i].tolist()} for env {i}, episode {int(self.episode[i])} "
                 f"(decision {int(self.decisions[i])}); actions must be finite numbers in [-1, 1]"
             )
-        outside = (np.abs(action) > 1.0).any(axis=1)
-        if outside.any():
+        if (np.abs(action) > 1.0).any():
+            outside = (np.abs(action) > 1.0).any(axis=1)
             self.clipped_actions += outside
             action = np.clip(action, -1.0, 1.0)
+        else:
+            outside = np.zeros(self.num_envs, dtype=bool)
         self.last_clipped = outside
         return action
 
@@ -229,38 +243,52 @@ class SoaringBatch:
         self._distance0 = self.distance_to_target(self.state, self.time)
         self._code = np.zeros(self.num_envs, dtype=np.int8)
         self._reason = np.zeros(self.num_envs, dtype=np.int8)
-        self._ended: np.ndarray | None = None
+        if self.compiled:  # the kernel carries the trigonometry from step to step (ds_sim.kernel)
+            k = self.kin
+            self._trig = np.stack([k.cos_theta, k.sin_theta, k.cos_psi, k.sin_psi])
 
     def physics_step(self) -> np.ndarray:
         """One explicit Euler step of t_sim with the held controls for every running episode;
         episodes that ended earlier in this decision stay where they ended. Returns the mask of
         episodes that ended at this step."""
+        running = self._code == RUNNING
+        if self.compiled:
+            self._advance_compiled(1)
+        else:
+            self._advance_numpy(running)
+        return running & (self._code != RUNNING)
+
+    def _advance_compiled(self, steps: int) -> None:
+        g, c = self.glider, self._controls
+        wind = self.wind_params
+        advance_logistic(self.state, self.time, self._code, self._reason, self._trig,
+                         c.lift_vertical, c.lift_side, c.drag,
+                         wind.w_ref, wind.delta, wind.z0, wind.cos_psi_w, wind.sin_psi_w,
+                         self.target0, self.target_velocity, g.gravity, g.t_sim, steps,
+                         self.config.z_min, self.config.u_min, self._theta_limit, self._radius2)
+        self.wind = self.wind_field.sample(wind, self.state[3], self.state[4], self.state[5])
+        self.kin = Kinematics.of(self.state, self.wind)
+
+    def _advance_numpy(self, running: np.ndarray) -> None:
         g = self.glider
-        ended = self._ended
+        ended = ~running
         with np.errstate(all="ignore"):
             new_state = euler_step(self.state, self._controls, self.wind_field, self.wind_params,
-                                      g.gravity, g.t_sim, self.wind, self.kin)
-            if ended is None:
-                self.time = self.time + g.t_sim
-            else:
-                new_state[:, ended] = self.state[:, ended]
-                self.time = self.time + np.where(ended, 0.0, g.t_sim)
+                                   g.gravity, g.t_sim, self.wind, self.kin)
+            new_state[:, ended] = self.state[:, ended]
+            self.time = np.add(self.time, g.t_sim, out=self.time.copy(), where=running)
             self.state = new_state
             self.wind = self.wind_field.sample(self.wind_params, new_state[3], new_state[4], new_state[5])
             self.kin = Kinematics.of(new_state, self.wind)
             success, low, slow, steep = self.end_conditions()
-        hit = success | low | slow | steep
-        if ended is not None:
-            hit &= ~ended
+        hit = running & (success | low | slow | steep)
         if hit.any():
             self._code[hit & success] = SUCCESS
             crashed = hit & ~success
             self._code[crashed] = CRASH
-            self._reason[crashed & steep] = _STEEP
-            self._reason[crashed & slow] = _AIRSPEED
-            self._reason[crashed & low] = _ALTITUDE
-            self._ended = hit if ended is None else ended | hit
-        return hit
+            self._reason[crashed & steep] = STEEP
+            self._reason[crashed & slow] = AIRSPEED
+            self._reason[crashed & low] = ALTITUDE
 
     def end_conditions(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """Masks (success, below z_min, airspeed <= u_min, |theta| >= limit) of the current state;
@@ -278,10 +306,10 @@ class SoaringBatch:
         """Close the decision: timeouts, rewards and info. Returns ``reward``, ``terminated``,
         ``truncated`` and ``info`` (outcome names and crash reasons included)."""
         code, reason = self._code, self._reason
-        nonfinite = ~np.isfinite(self.state).all(axis=0)
-        if nonfinite.any():
+        if not np.isfinite(self.state).all():
+            nonfinite = ~np.isfinite(self.state).all(axis=0)
             code[nonfinite] = CRASH
-            reason[nonfinite] = _NONFINITE
+            reason[nonfinite] = NONFINITE
         self.decisions += 1
         timeout = (code == RUNNING) & (self.decisions >= self.config.max_decisions)
         code[timeout] = TIMEOUT
@@ -299,8 +327,8 @@ class SoaringBatch:
         reward = np.nan_to_num(reward, nan=self.config.weights.crash)
         info["action_clipped"] = self.last_clipped
         info["clipped_actions"] = self.clipped_actions.copy()
-        info["outcome"] = OUTCOMES[code]
-        info["crash_reason"] = CRASH_REASONS[reason]
+        info["outcome"] = _names(OUTCOMES, code)
+        info["crash_reason"] = _names(CRASH_REASONS, reason)
         return {
             "reward": reward,
             "terminated": (code == SUCCESS) | (code == CRASH),
@@ -312,7 +340,19 @@ class SoaringBatch:
         """Advance every episode one decision: hold the action for k physics steps."""
         self.set_controls(action)
         self.begin_decision()
-        for _ in range(self.glider.steps_per_decision):
-            self.physics_step()
+        if self.compiled:
+            self._advance_compiled(self.glider.steps_per_decision)
+        else:
+            for _ in range(self.glider.steps_per_decision):
+                self._advance_numpy(self._code == RUNNING)
         return self.finish_decision()
 
+
+
+def _names(names: np.ndarray, codes: np.ndarray) -> np.ndarray:
+    """``names[codes]``, building strings only where the code is non-zero (most episodes run on,
+    and indexing a string table for all of them costs more than a physics step)."""
+    out = np.zeros(codes.shape, dtype=names.dtype)
+    ended = np.flatnonzero(codes)
+    out[ended] = names[codes[ended]]
+    return out

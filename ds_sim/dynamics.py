@@ -76,13 +76,35 @@ class Kinematics:
         u, theta, psi = state[0], state[1], state[2]
         cos_theta, sin_theta = np.cos(theta), np.sin(theta)
         cos_psi, sin_psi = np.cos(psi), np.sin(psi)
-        u_horizontal = u * cos_theta
-        vx = u_horizontal * cos_psi + wind.wx
-        vy = u_horizontal * sin_psi + wind.wy
-        vz = u * sin_theta
+        u_horizontal, vx, vy, vz = ground_velocity(u, cos_theta, sin_theta, cos_psi, sin_psi, wind.wx, wind.wy)
         rate_x, rate_y = wind.felt_rate(vx, vy, vz)
-        return cls(cos_theta, sin_theta, cos_psi, sin_psi, u_horizontal, vx, vy, vz,
-                   rate_x * cos_psi + rate_y * sin_psi, rate_x * sin_psi - rate_y * cos_psi)
+        along, across = felt_rate_components(rate_x, rate_y, cos_psi, sin_psi)
+        return cls(cos_theta, sin_theta, cos_psi, sin_psi, u_horizontal, vx, vy, vz, along, across)
+
+
+# Elementwise pieces of the equations of motion. Each takes floats or arrays alike, so that the
+# numpy path and the compiled kernel (ds_sim.kernel) evaluate the same source.
+
+def ground_velocity(u, cos_theta, sin_theta, cos_psi, sin_psi, wx, wy):
+    """(u cos(theta), xdot, ydot, zdot) in m/s, Earth frame: air-relative velocity plus wind."""
+    u_horizontal = u * cos_theta
+    return u_horizontal, u_horizontal * cos_psi + wx, u_horizontal * sin_psi + wy, u * sin_theta
+
+
+def felt_rate_components(rate_x, rate_y, cos_psi, sin_psi):
+    """The felt wind rate Wdot (m/s^2) along and across the heading:
+    (Wdot_x cos(psi) + Wdot_y sin(psi), Wdot_x sin(psi) - Wdot_y cos(psi))."""
+    return rate_x * cos_psi + rate_y * sin_psi, rate_x * sin_psi - rate_y * cos_psi
+
+
+def flight_path_rates(u, cos_theta, sin_theta, u_horizontal, along, across, lift_vertical, lift_side, drag, gravity):
+    """(udot m/s^2, thetadot rad/s, psidot rad/s) of the module docstring's equations, with the
+    specific forces per u^2 of :class:`AeroControls`."""
+    u2 = u * u
+    udot = -drag * u2 - gravity * sin_theta - cos_theta * along
+    thetadot = (lift_vertical * u2 - gravity * cos_theta + sin_theta * along) / u
+    psidot = (lift_side * u2 + across) / u_horizontal
+    return udot, thetadot, psidot
 
 
 def state_derivative(
@@ -91,12 +113,10 @@ def state_derivative(
     """ds/dt of shape (6, B) for the state, held controls and the wind sampled at the state
     (``kin`` may pass :class:`Kinematics` already computed for this state and wind)."""
     k = Kinematics.of(state, wind) if kin is None else kin
-    u = state[0]
-    u2 = u * u
     derivative = np.empty_like(state)
-    derivative[0] = -controls.drag * u2 - gravity * k.sin_theta - k.cos_theta * k.along
-    derivative[1] = (controls.lift_vertical * u2 - gravity * k.cos_theta + k.sin_theta * k.along) / u
-    derivative[2] = (controls.lift_side * u2 + k.across) / k.u_horizontal
+    derivative[0], derivative[1], derivative[2] = flight_path_rates(
+        state[0], k.cos_theta, k.sin_theta, k.u_horizontal, k.along, k.across,
+        controls.lift_vertical, controls.lift_side, controls.drag, gravity)
     derivative[3] = k.vx
     derivative[4] = k.vy
     derivative[5] = k.vz
@@ -117,7 +137,10 @@ def euler_step(
     pass what is already known at ``state``."""
     if wind is None:
         wind = wind_field.sample(wind_params, state[3], state[4], state[5])
-    return state + dt * state_derivative(state, controls, wind, gravity, kin)
+    new_state = state_derivative(state, controls, wind, gravity, kin)
+    new_state *= dt
+    new_state += state
+    return new_state
 
 
 def energy(state: np.ndarray, glider: GliderParams) -> np.ndarray:

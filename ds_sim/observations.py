@@ -145,8 +145,10 @@ def build_observation(
     """
     kin = Kinematics.of(state, wind) if kin is None else kin
     values = raw_features(state, kin, wind, target_x, target_y, spec.features)
-    obs = np.stack([values[f] / scale for f, scale in zip(spec.features, spec.scales)], axis=1)
+    scaled = np.empty((spec.size, state.shape[1]))  # feature-major: each row written contiguously
+    for row, (feature, scale) in enumerate(zip(spec.features, spec.scales)):
+        np.divide(values[feature], scale, out=scaled[row])
     if noise is not None:
-        obs = obs + noise
-    np.clip(obs, -spec.clip, spec.clip, out=obs)
-    return obs.astype(np.float32)
+        scaled += noise.T
+    np.clip(scaled, -spec.clip, spec.clip, out=scaled)
+    return scaled.T.astype(np.float32, order="C")

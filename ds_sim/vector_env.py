@@ -5,8 +5,9 @@ returns this class. Spaces, reward and episode rules are those of
 :class:`ds_sim.env.DynamicSoaringEnv`. Autoreset mode SAME_STEP: when episode i ends, ``obs[i]``
 is already the first observation of its next episode, ``info["final_obs"][i]`` is the last
 observation of the one that ended and ``info["final_info"]`` holds that step's info (masks
-``info["_final_obs"]`` and ``info["_final_info"]``); ``info`` itself describes the slots' current
-state, so for a reset slot its new episode.
+``info["_final_obs"]`` and ``info["_final_info"]``; as in Gymnasium's own vector envs, entries of
+slots that did not end are zero or empty); ``info`` itself describes the slots' current state,
+so for a reset slot its new episode.
 
 ``reset(seed=s)`` seeds slot i with ``s + i``: slot i then flies exactly the episodes of
 ``DynamicSoaringEnv`` reset with seed ``s + i`` and stepped with the same actions.
@@ -93,8 +94,9 @@ class DynamicSoaringVectorEnv(VectorEnv):
         if done.size:
             mask = np.zeros(self.num_envs, dtype=bool)
             mask[done] = True
-            final_info = _copy_tree(info)
-            final_obs = obs.copy()
+            final_info = _gather_tree(info, done, self.num_envs)
+            final_obs = np.zeros_like(obs)
+            final_obs[done] = obs[done]
             self.batch.reset_slots(done)
             obs[done] = self.batch.observe(done)
             _overwrite(info, self.batch.describe(done), done)
@@ -106,8 +108,17 @@ class DynamicSoaringVectorEnv(VectorEnv):
         return obs, result["reward"], terminated, truncated, info
 
 
-def _copy_tree(tree: dict[str, Any]) -> dict[str, Any]:
-    return {k: _copy_tree(v) if isinstance(v, dict) else v.copy() for k, v in tree.items()}
+def _gather_tree(tree: dict[str, Any], index: np.ndarray, size: int) -> dict[str, Any]:
+    """The entries of ``tree`` at ``index`` in fresh zero-filled arrays of length ``size``
+    (copying only the ended slots: full copies of every info array cost more than the physics)."""
+    gathered = {}
+    for key, value in tree.items():
+        if isinstance(value, dict):
+            gathered[key] = _gather_tree(value, index, size)
+        else:
+            gathered[key] = np.zeros(size, dtype=value.dtype)
+            gathered[key][index] = value[index]
+    return gathered
 
 
 def _overwrite(tree: dict[str, Any], sub: dict[str, Any], index: np.ndarray) -> None:
