@@ -210,7 +210,7 @@ def config_from_dict(data: dict[str, Any]) -> TrainConfig:
     return TrainConfig(**kwargs)
 
 
-# The shipped default policy: three PPO stages, each starting from the previous one's networks
+# The shipped default policy: five PPO stages, each starting from the previous one's networks
 # (``scripts/train_default_policy.py`` runs them; stage name -> (profile, overrides)).
 DEFAULT_POLICY_STAGES: dict[str, tuple[str, list[str]]] = {
     "a": ("ppo", []),
@@ -221,6 +221,10 @@ DEFAULT_POLICY_STAGES: dict[str, tuple[str, list[str]]] = {
     # the weak spot after c: downwind targets in weak wind; sample the ends and weak wind harder
     "d": ("ppo_finetune", ["total_steps=40000000", "ppo.entropy_coef=0", "network.log_std_min=-3",
                            "ppo.learning_rate=3e-5", "ppo.final_learning_rate=3e-6",
+                           "env.weak_wind_fraction=0.4", "env.psi_t_edge_fraction=0.5"]),
+    # b-d plateaued at ~94 %: the last failures are slow energy bleed-outs on ~550-decision flights,
+    # which gamma 0.995 (horizon ~200 decisions) cannot see; gamma 0.999 and lambda 0.98 can
+    "e": ("ppo_finetune", ["total_steps=80000000", "ppo.gamma=0.999", "ppo.gae_lambda=0.98",
                            "env.weak_wind_fraction=0.4", "env.psi_t_edge_fraction=0.5"]),
 }
 

@@ -1,4 +1,4 @@
-"""Train the shipped default policy: four PPO stages, each continuing the last one's networks.
+"""Train the shipped default policy: five PPO stages, each continuing the last one's networks.
 
     OMP_NUM_THREADS=1 python scripts/train_default_policy.py --root runs/default [--from-stage b]
 
@@ -10,11 +10,14 @@ Stage C (``ppo_finetune`` with overrides): no entropy bonus, log-std floor -3,
 lr 5e-5 -> 5e-6, oversampling shares 0.2 / 0.2.
 Stage D: the weak spot after C (downwind targets in weak wind): weak-wind share 0.4, psi_t-edge
 share 0.5, lr 3e-5 -> 3e-6.
+Stage E (from D's last checkpoint): gamma 0.995 -> 0.999 and GAE lambda 0.95 -> 0.98 (a
+horizon of ~1000 decisions instead of ~200: successful flights take ~550), lr 1e-4 -> 1e-5,
+shares 0.4 / 0.5, 80 M steps.
 
 Each stage writes ``<root>/<stage>/`` (log.csv, last.ckpt, best.pt, final.pt); a stage that is
 interrupted resumes with ``--from-stage <stage> --resume``. The best policy of the last stage
 is the candidate for ``ds_policy/policies/default.pt`` (judge it with
-``python -m ds_mission.evaluate --policy <root>/c/best.pt --suite test``).
+``python -m ds_mission.evaluate --policy <root>/e/best.pt --suite test``).
 """
 
 from __future__ import annotations
