@@ -141,6 +141,9 @@ class FlightResult:
         return out
 
 
+QUIET_AFTER_REPAIR_S = 4.0  # s without new messages after which the recorder has all it will get
+
+
 class Monitor(StackNode):
     """Watches ``/ds/mission_status`` and ``/ds/sim_status`` for progress and the outcome."""
 
@@ -151,6 +154,7 @@ class Monitor(StackNode):
         self.sim: Status | None = None
         self.recorder: Status | None = None
         self.recorder_quiet = False  # the last two recorder statuses counted the same
+        self.recorder_changed_at = time.monotonic()  # when its counts last changed
         self.flying_since: float | None = None
         self.ended_at: float | None = None
         self.progress = progress
@@ -173,6 +177,8 @@ class Monitor(StackNode):
     def _on_recorder(self, msg) -> None:
         status = unpack_status(msg, RECORDER_STATUS_NAME, ("path",))
         self.recorder_quiet = self.recorder is not None and status.values == self.recorder.values
+        if not self.recorder_quiet:
+            self.recorder_changed_at = time.monotonic()
         self.recorder = status
 
     @property
@@ -180,14 +186,19 @@ class Monitor(StackNode):
         return self.ended_at is not None
 
     def settled(self) -> bool:
-        """The simulator reported its end and the recorder (if any) has every state on record and
-        took nothing new over its last flush period (the final observation and action included)."""
+        """The simulator reported its end and the recorder (if any) took nothing new over its
+        last flush period, with every state and an observation per decision on record; or, where
+        a node died and some never came, nothing new for longer than DDS's repair period (a
+        reliable writer resends what a lagging reader lost on its heartbeat, every 3 s)."""
         if self.sim is None or self.sim.values["phase"] not in ("ended", "aborted"):
             return False
         if self.recorder is None:
             return not self.expect_recorder
-        states = int(self.recorder.values.get("/ds/state_vector", 0))
-        return self.recorder_quiet and states >= int(self.sim.values["steps"]) + 1
+        counts = self.recorder.values
+        complete = (int(counts.get("/ds/state_vector", 0)) >= int(self.sim.values["steps"]) + 1
+                    and int(counts.get("/ds/observation", 0)) >= int(self.sim.values["decisions"]))
+        quiet_long = time.monotonic() - self.recorder_changed_at > QUIET_AFTER_REPAIR_S
+        return self.recorder_quiet and (complete or quiet_long)
 
 
 def _result(monitor: Monitor, stack: StackConfig, started: float, reason: str = "") -> FlightResult:
