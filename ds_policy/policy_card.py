@@ -6,7 +6,9 @@
 ``DIR`` is the output of ``python -m ds_mission.evaluate --policy <file> --suite test --out DIR``.
 The card quotes the policy's own metadata (training command, steps, wall time, the selection
 evaluations during training); with ``--stages ROOT [--through STAGE]`` it lists the
-stages of ``DEFAULT_POLICY_STAGES`` with the steps and minutes of their ``ROOT/<stage>/log.csv`` and the test report's headline numbers (success, crash
+stages of ``DEFAULT_POLICY_STAGES`` with the steps and minutes of their ``ROOT/<stage>/log.csv``
+(without it, the ``--init-from`` stages the metadata lists, where their logs exist), and the test
+report's headline numbers (success, crash
 and timeout rates with Wilson intervals, success by psi_t and w_ref bins). It writes
 ``<out>.md`` and ``<out>.json``.
 """
@@ -27,16 +29,26 @@ def _pct(value: float) -> str:
     return f"{100 * value:.1f} %"
 
 
+def _stage(command: str, run_dir: Path) -> dict[str, Any]:
+    rows = list(csv.DictReader((run_dir / "log.csv").open()))
+    return {"command": command, "steps": int(rows[-1]["step"]), "minutes_at_end": float(rows[-1]["minutes"])}
+
+
 def stage_history(root: Path, through: str) -> list[dict[str, Any]]:
     """Command, final step and cumulative minutes of the default-policy stages under ``root``
     up to and including ``through``."""
-    out = []
     names = list(DEFAULT_POLICY_STAGES)
-    for name in names[: names.index(through) + 1]:
-        rows = list(csv.DictReader((root / name / "log.csv").open()))
-        out.append({"command": "python -m ds_policy.train " + " ".join(stage_command(str(root), name)),
-                    "steps": int(rows[-1]["step"]), "minutes_at_end": float(rows[-1]["minutes"])})
-    return out
+    return [_stage("python -m ds_policy.train " + " ".join(stage_command(str(root), name)), root / name)
+            for name in names[: names.index(through) + 1]]
+
+
+def metadata_stages(meta: dict[str, Any]) -> list[dict[str, Any]] | None:
+    """The stages a policy's metadata lists (``--init-from`` chains), with steps and minutes from
+    each run directory's log.csv; None for a single stage or where a log is missing."""
+    stages = meta["training"].get("stages") or []
+    if len(stages) < 2 or not all((Path(s["run_dir"]) / "log.csv").exists() for s in stages):
+        return None
+    return [_stage(s["command"], Path(s["run_dir"])) for s in stages]
 
 
 def card(policy_path: Path, report: dict[str, Any], report_dir: str,
@@ -101,7 +113,7 @@ def main(argv: list[str] | None = None) -> int:
                         help="the stage the policy comes from")
     args = parser.parse_args(argv)
     report = json.loads((args.report / "report.json").read_text())
-    stages = stage_history(args.stages, args.through) if args.stages else None
+    stages = stage_history(args.stages, args.through) if args.stages else metadata_stages(read_metadata(args.policy))
     text, numbers = card(args.policy, report, str(args.report), stages)
     args.out.with_suffix(".md").write_text(text)
     args.out.with_suffix(".json").write_text(json.dumps(numbers, indent=1))

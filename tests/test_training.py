@@ -203,3 +203,20 @@ def test_bad_policy_files_are_refused(tmp_path):
     policy = load_policy(tmp_path / "tiny" / "final.pt")
     with pytest.raises(PolicyFileError, match="trained on E1"):
         policy.check_matches("G1", 9)
+
+
+def test_card_lists_the_init_from_stages_of_a_policy(tmp_path, monkeypatch):
+    """A fine-tuned policy's card names both stages, with the steps of each stage's log."""
+    from ds_policy.policy_card import metadata_stages
+    from ds_policy.policy_file import read_metadata
+
+    monkeypatch.chdir(tmp_path)  # run dirs are recorded as given: relative ones resolve here
+    fast = ["total_steps=4096", "eval_every_steps=4096", "checkpoint_every_steps=100000000"]
+    assert _run(tmp_path, "first", *fast) == 0
+    argv = ["--config", "tiny", "--run-dir", "second", "--init-from", "first/last.ckpt", "log_every_seconds=1000",
+            "total_steps=2048", "eval_every_steps=2048", "checkpoint_every_steps=100000000"]
+    assert train_main(argv) == 0
+    stages = metadata_stages(read_metadata(tmp_path / "second" / "final.pt"))
+    assert [s["command"].split("--run-dir ")[1].split()[0] for s in stages] == [str(tmp_path / "first"), "second"]
+    assert [s["steps"] for s in stages] == [4096, 2048]
+    assert metadata_stages(read_metadata(tmp_path / "first" / "final.pt")) is None  # a single stage
