@@ -7,7 +7,8 @@
 The card quotes the policy's own metadata (training command, steps, wall time, the selection
 evaluations during training); with ``--stages ROOT [--through STAGE]`` it lists the
 stages of ``DEFAULT_POLICY_STAGES`` with the steps and minutes of their ``ROOT/<stage>/log.csv``
-(without it, the ``--init-from`` stages the metadata lists, where their logs exist), and the test
+(without it, the ``--init-from`` stages the metadata lists, after any ``--earlier-stage RUN_DIR
+COMMAND``, where their logs exist), and the test
 report's headline numbers (success, crash
 and timeout rates with Wilson intervals, success by psi_t and w_ref bins). It writes
 ``<out>.md`` and ``<out>.json``.
@@ -42,10 +43,12 @@ def stage_history(root: Path, through: str) -> list[dict[str, Any]]:
             for name in names[: names.index(through) + 1]]
 
 
-def metadata_stages(meta: dict[str, Any]) -> list[dict[str, Any]] | None:
-    """The stages a policy's metadata lists (``--init-from`` chains), with steps and minutes from
-    each run directory's log.csv; None for a single stage or where a log is missing."""
-    stages = meta["training"].get("stages") or []
+def metadata_stages(meta: dict[str, Any], earlier: list[tuple[str, str]] = ()) -> list[dict[str, Any]] | None:
+    """The stages a policy's metadata lists (``--init-from`` chains), after the ``earlier``
+    (run directory, command) pairs of stages run before the metadata kept a list, with steps and
+    minutes from each run directory's log.csv; None for a single stage or where a log is missing."""
+    stages = [{"run_dir": run_dir, "command": command} for run_dir, command in earlier]
+    stages += meta["training"].get("stages") or []
     if len(stages) < 2 or not all((Path(s["run_dir"]) / "log.csv").exists() for s in stages):
         return None
     return [_stage(s["command"], Path(s["run_dir"])) for s in stages]
@@ -111,9 +114,14 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--stages", type=Path, default=None, help="run root of the default-policy stages")
     parser.add_argument("--through", choices=list(DEFAULT_POLICY_STAGES), default=list(DEFAULT_POLICY_STAGES)[-1],
                         help="the stage the policy comes from")
+    parser.add_argument("--earlier-stage", nargs=2, action="append", default=[], metavar=("RUN_DIR", "COMMAND"),
+                        help="a stage run before the policy's metadata listed stages (repeat, oldest first)")
     args = parser.parse_args(argv)
     report = json.loads((args.report / "report.json").read_text())
-    stages = stage_history(args.stages, args.through) if args.stages else metadata_stages(read_metadata(args.policy))
+    if args.stages:
+        stages = stage_history(args.stages, args.through)
+    else:
+        stages = metadata_stages(read_metadata(args.policy), [tuple(pair) for pair in args.earlier_stage])
     text, numbers = card(args.policy, report, str(args.report), stages)
     args.out.with_suffix(".md").write_text(text)
     args.out.with_suffix(".json").write_text(json.dumps(numbers, indent=1))
