@@ -14,7 +14,6 @@ and elementwise numpy calls of the numpy path, each timed in isolation.
 from __future__ import annotations
 
 import argparse
-import math
 import subprocess
 import sys
 import time
@@ -26,7 +25,6 @@ import ds_sim  # noqa: F401  (registers the env)
 from ds_sim.batch import SoaringBatch
 from ds_sim.config import make_config
 from ds_sim.dynamics import AeroControls, Kinematics, state_derivative
-from ds_sim.kernel import advance_logistic
 
 
 def gentle_actions(n: int) -> np.ndarray:
@@ -119,15 +117,11 @@ def arithmetic_floor(n: int = 8192, repeats: int = 200) -> dict[str, float]:
 
     batch.set_physical_controls(np.zeros(n), np.full(n, 0.9))
     batch.begin_decision()
-    c, w, g = batch._controls, batch.wind_params, cfg.glider
-    start = (batch.state.copy(), batch.time.copy(), batch._trig.copy())
+    start_state, start_time, start_trig = batch.state.copy(), batch.time.copy(), batch._trig.copy()
 
     def compiled_decision() -> None:  # the kernel alone, from the same start every time
-        state0, time0, trig0 = (a.copy() for a in start)
-        advance_logistic(state0, time0, np.zeros(n, np.int8), np.zeros(n, np.int8), trig0, c.lift_vertical,
-                         c.lift_side, c.drag, w.w_ref, w.delta, w.z0, w.cos_psi_w, w.sin_psi_w, batch.target0,
-                         batch.target_velocity, g.gravity, g.t_sim, k, cfg.z_min, cfg.u_min,
-                         math.radians(cfg.theta_limit_deg), cfg.target_radius**2)
+        batch.state[:], batch.time[:], batch._trig[:], batch._code[:] = start_state, start_time, start_trig, 0
+        batch.run_kernel(k)
 
     kernel = timed(compiled_decision)
     trig = k * timed(lambda: (np.cos(state[1]), np.sin(state[1]), np.cos(state[2]), np.sin(state[2])))

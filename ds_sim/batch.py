@@ -259,15 +259,19 @@ class SoaringBatch:
         return running & (self._code != RUNNING)
 
     def _advance_compiled(self, steps: int) -> None:
-        g, c = self.glider, self._controls
-        wind = self.wind_params
+        self.run_kernel(steps)
+        self.wind = self.wind_field.sample(self.wind_params, self.state[3], self.state[4], self.state[5])
+        self.kin = Kinematics.of(self.state, self.wind)
+
+    def run_kernel(self, steps: int) -> None:
+        """``steps`` physics steps of the compiled kernel on the batch's arrays, in place (state,
+        time, end codes, carried trigonometry); wind and kinematics are not brought up to date."""
+        g, c, wind = self.glider, self._controls, self.wind_params
         advance_logistic(self.state, self.time, self._code, self._reason, self._trig,
                          c.lift_vertical, c.lift_side, c.drag,
                          wind.w_ref, wind.delta, wind.z0, wind.cos_psi_w, wind.sin_psi_w,
                          self.target0, self.target_velocity, g.gravity, g.t_sim, steps,
                          self.config.z_min, self.config.u_min, self._theta_limit, self._radius2)
-        self.wind = self.wind_field.sample(wind, self.state[3], self.state[4], self.state[5])
-        self.kin = Kinematics.of(self.state, self.wind)
 
     def _advance_numpy(self, running: np.ndarray) -> None:
         g = self.glider
