@@ -1,0 +1,1 @@
+"""Offline analysis of flights: evaluation suites, statistics, figures, reports, optimal control."""

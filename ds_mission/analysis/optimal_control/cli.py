@@ -1,0 +1,126 @@
+"""Command line of the optimal-control side (``python -m ds_mission.optimal_control``).
+
+    cycle    --w-ref W --delta D --z0 Z --psi-t DEG [--psi-w DEG] --json OUT.json
+    min-wind --delta D --z0 Z --json OUT.json
+    envelope --w-ref W [W ...] [--delta D --z0 Z --step DEG --workers N --policy-report report.json] --out DIR
+
+``cycle`` and ``min-wind`` write the JSON of :meth:`Cycle.to_json` / :meth:`MinWind.to_json`
+(SI units, radians, ``ds_sim``'s frames) and exit 0 whatever the solver status (the status is
+in the file and on stdout); bad input exits 2 with a one-line message. ``envelope`` writes
+``envelope.json`` and ``envelope.png`` (with the policy's envelope overlaid when
+``--policy-report`` names an evaluation report).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+import time
+from dataclasses import replace
+from pathlib import Path
+from typing import Any
+
+from ds_mission.analysis.optimal_control.config import SolverSettings, SweepSettings
+from ds_mission.analysis.optimal_control.cycles import WindCase, check_psi_t, solve_min_wind, solve_request
+
+
+def _parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="python -m ds_mission.optimal_control", description=__doc__.split("\n\n")[0])
+    sub = parser.add_subparsers(dest="command", required=True)
+    cycle = sub.add_parser("cycle", help="the fastest periodic cycle along psi_t")
+    cycle.add_argument("--w-ref", type=float, required=True, help="wind above the layer, m/s")
+    cycle.add_argument("--psi-t", type=float, required=True, help="travel direction relative to the wind, deg")
+    minimum = sub.add_parser("min-wind", help="the smallest w_ref with a periodic cycle")
+    for p in (cycle, minimum):
+        p.add_argument("--delta", type=float, required=True, help="layer thickness, m")
+        p.add_argument("--z0", type=float, required=True, help="layer centre height, m")
+        p.add_argument("--psi-w", type=float, default=90.0, help="wind direction, deg (default 90)")
+        p.add_argument("--json", type=Path, required=True, help="output file")
+        p.add_argument("--intervals", type=int, default=SolverSettings.intervals, help="collocation intervals")
+    env = sub.add_parser("envelope", help="optimal envelopes over psi_t = 0 .. 180 deg")
+    env.add_argument("--w-ref", type=float, nargs="+", required=True)
+    env.add_argument("--delta", type=float, default=SweepSettings.delta)
+    env.add_argument("--z0", type=float, default=SweepSettings.z0)
+    env.add_argument("--step", type=float, default=SweepSettings.psi_t_step_deg, help="psi_t step, deg")
+    env.add_argument("--workers", type=int, default=1, help="Ray workers (1: in this process)")
+    env.add_argument("--policy-report", type=Path, default=None, help="an evaluation report.json to overlay")
+    env.add_argument("--out", type=Path, required=True)
+    return parser
+
+
+def _validate(args: argparse.Namespace) -> None:
+    winds = getattr(args, "w_ref", 0.0)
+    for w in winds if isinstance(winds, list) else [winds]:
+        WindCase(w, args.delta, args.z0, getattr(args, "psi_w", 90.0)).validate()
+    if args.command == "cycle":
+        check_psi_t(args.psi_t)
+    if args.command == "envelope" and not (math.isfinite(args.step) and args.step > 0):
+        raise ValueError(f"--step must be > 0 deg, got {args.step}")
+
+
+def main(argv: list[str] | None = None) -> None:
+    """Run the command line and exit with its status (0 done, 2 bad input)."""
+    sys.exit(run(argv))
+
+
+def run(argv: list[str] | None = None) -> int:
+    """The command line's work; returns the exit status."""
+    args = _parser().parse_args(argv)
+    try:
+        _validate(args)
+    except ValueError as error:
+        print(f"error: {error}", file=sys.stderr)
+        return 2
+    started = time.perf_counter()
+    if args.command == "envelope":
+        return _envelope(args, started)
+    settings = SolverSettings(intervals=args.intervals)
+    if args.command == "cycle":
+        result = solve_request(WindCase(args.w_ref, args.delta, args.z0, args.psi_w), args.psi_t, settings)
+        data = result.to_json()
+        line = f"cycle: {result.status} ({result.solver_status}), travel speed {data['travel_speed']} m/s"
+    else:
+        result = solve_min_wind(args.delta, args.z0, settings, psi_w_deg=args.psi_w)
+        data = result.to_json()
+        line = f"min-wind: {result.status}, w_ref_min {data['w_ref_min']} m/s"
+    write_json(args.json, data)
+    print(f"{line} [{time.perf_counter() - started:.2f} s] -> {args.json}")
+    return 0
+
+
+def _envelope(args: argparse.Namespace, started: float) -> int:
+    from ds_mission.analysis.optimal_control.figures import envelope_polar
+    from ds_mission.analysis.optimal_control.sweeps import envelopes
+
+    sweep = replace(SweepSettings(), w_refs=tuple(args.w_ref), delta=args.delta, z0=args.z0,
+                    psi_t_step_deg=args.step, workers=args.workers)
+    results = [e.to_json() for e in envelopes(sweep, progress=_printer(started))]
+    args.out.mkdir(parents=True, exist_ok=True)
+    write_json(args.out / "envelope.json", {"envelopes": results, "command": _command()})
+    policy = None
+    if args.policy_report is not None:
+        policy = json.loads(args.policy_report.read_text())["suites"]["generalization"]["envelope"]
+    envelope_polar(results, policy, args.out / "envelope.png")
+    for e in results:
+        print(f"w_ref {e['w_ref']:g} m/s: {len(e['points']) - len(e['failed_psi_t_deg'])}/{len(e['points'])} "
+              f"points optimal; failed at psi_t = {e['failed_psi_t_deg']}")
+    print(f"wrote {args.out / 'envelope.json'} and {args.out / 'envelope.png'} [{time.perf_counter() - started:.0f} s]")
+    return 0
+
+
+def _printer(started: float):
+    def progress(message: str) -> None:
+        print(f"[{time.perf_counter() - started:7.1f} s] {message}", flush=True)
+
+    return progress
+
+
+def _command() -> str:
+    return "python -m ds_mission.optimal_control " + " ".join(sys.argv[1:])
+
+
+def write_json(path: Path, data: Any) -> None:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text(json.dumps(data, indent=1, allow_nan=False) + "\n")

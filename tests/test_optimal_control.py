@@ -1,0 +1,136 @@
+"""Optimal control (ds_mission.analysis.optimal_control): the collocation model is ds_sim's, a
+solved cycle flies in ds_sim, the minimum wind behaves, bad input is refused. Coarse meshes
+keep the file fast (well under a minute on one core)."""
+
+import json
+import math
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from ds_mission.analysis.optimal_control.cli import run
+from ds_mission.analysis.optimal_control.config import SolverSettings
+from ds_mission.analysis.optimal_control.cycles import (
+    WindCase,
+    check_psi_t,
+    fly_open_loop,
+    solve_cycle,
+    solve_min_wind,
+    solve_request,
+)
+from ds_mission.analysis.optimal_control.problem import dynamics_function
+from ds_sim.config import EnvConfig
+from ds_sim.dynamics import AeroControls, load_factor, state_derivative
+from ds_sim.wind import LogisticShear, WindParams
+
+CONFIG = EnvConfig()
+COARSE = SolverSettings(intervals=30)
+# One period of ds_sim's Euler flight of the cycle's held controls returns to the start within:
+CLOSURE = {"u": 0.5, "theta": 0.03, "psi": 0.05, "z": 0.5}  # m/s, rad, rad, m
+
+
+@pytest.fixture(scope="module")
+def crosswind_cycle():
+    cycle = solve_cycle(WindCase(10.0, 0.8, 4.0), 90.0, COARSE)
+    assert cycle.ok, cycle.solver_status
+    return cycle
+
+
+def test_collocation_dynamics_are_ds_sim_derivatives():
+    rng = np.random.default_rng(3)
+    n = 64
+    state = np.stack([rng.uniform(5, 40, n), rng.uniform(-1, 1, n), rng.uniform(-4, 4, n),
+                      rng.uniform(-200, 200, n), rng.uniform(-200, 200, n), rng.uniform(0.5, 12, n)])
+    bank, cl = rng.uniform(-1.4, 1.4, n), rng.uniform(-0.2, 1.5, n)
+    wind = np.stack([rng.uniform(0, 20, n), rng.uniform(0.3, 1.5, n), rng.uniform(1, 7, n), rng.uniform(-3, 3, n)])
+    params = WindParams(*wind)
+    expected = state_derivative(state, AeroControls.from_controls(bank, cl, CONFIG.glider),
+                                LogisticShear().sample(params, *state[3:]), CONFIG.glider.gravity)
+    f = dynamics_function(CONFIG)
+    got = np.asarray(f.map(n)(state, np.stack([bank, cl]), wind))
+    np.testing.assert_allclose(got, expected, rtol=1e-12, atol=1e-12)
+
+
+def test_cycle_flown_in_ds_sim_closes_within_limits(crosswind_cycle):
+    c = crosswind_cycle
+    assert c.period_s > 0 and c.travel_speed > 0
+    times, states = fly_open_loop(c, CONFIG)
+    assert times[-1] == pytest.approx(c.period_s)
+    error = states[:, -1] - c.state[:, 0]
+    for i, name in ((0, "u"), (1, "theta"), (2, "psi"), (5, "z")):
+        assert abs(error[i]) <= CLOSURE[name], (name, error[i])
+    n_int = c.interval_lift.size
+    held_cl = c.interval_lift[np.minimum((times / c.period_s * n_int).astype(int), n_int - 1)]
+    assert load_factor(states, held_cl, CONFIG.glider).max() <= CONFIG.weights.load_limit
+    assert states[5].min() >= CONFIG.z_min
+    # the collocation's own samples obey the same limits and are a closed orbit
+    assert load_factor(c.state, c.lift_coefficient, CONFIG.glider).max() <= CONFIG.weights.load_limit
+    assert c.state[5].min() >= CONFIG.z_min
+    np.testing.assert_allclose(c.state[[0, 1, 2, 5], -1], c.state[[0, 1, 2, 5], 0], atol=1e-6)
+
+
+def test_cycle_json_has_the_documented_form(crosswind_cycle, tmp_path):
+    data = crosswind_cycle.to_json()
+    assert data["status"] == "optimal"
+    assert len(data["t"]) >= 200 and data["t"][0] == 0 and data["t"][-1] == pytest.approx(data["period_s"])
+    assert set(data["state"]) == {"u", "theta", "psi", "x", "y", "z"}
+    assert all(len(v) == len(data["t"]) for v in data["state"].values())
+    assert set(data["controls"]) == {"bank_rad", "lift_coefficient"}
+    heading = math.radians(data["psi_w_deg"] + data["psi_t_deg"])
+    shift = (data["state"]["x"][-1] * math.cos(heading) + data["state"]["y"][-1] * math.sin(heading))
+    assert data["travel_speed"] == pytest.approx(shift / data["period_s"])
+    json.dumps(data, allow_nan=False)
+
+
+def test_min_wind_grows_with_delta_and_below_it_is_infeasible():
+    thin = solve_min_wind(0.4, 4.0, COARSE, turns=(0,))
+    thick = solve_min_wind(1.2, 4.0, COARSE, turns=(0,), warm=thin)
+    assert thin.status == thick.status == "optimal"
+    assert 0 < thin.w_ref_min < thick.w_ref_min
+    below = solve_request(WindCase(0.6 * thin.w_ref_min, 0.4, 4.0), 90.0, COARSE)
+    assert below.status == "infeasible"
+    assert below.t.size == 0 and below.to_json()["state"] == {}
+
+
+@pytest.mark.parametrize("wind, psi_t, message", [
+    (WindCase(-1.0, 0.8, 4.0), 90.0, "w_ref"),
+    (WindCase(10.0, 0.0, 4.0), 90.0, "delta"),
+    (WindCase(10.0, -0.5, 4.0), 90.0, "delta"),
+    (WindCase(10.0, 0.8, 4.0), math.nan, "psi_t"),
+    (WindCase(10.0, 0.8, 4.0), math.inf, "psi_t"),
+])
+def test_bad_input_is_a_clear_value_error(wind, psi_t, message):
+    with pytest.raises(ValueError, match=message):
+        wind.validate()
+        check_psi_t(psi_t)
+    with pytest.raises(ValueError, match=message):
+        solve_cycle(wind, psi_t, COARSE)
+
+
+@pytest.mark.parametrize("argv", [
+    ["cycle", "--w-ref", "-3", "--delta", "0.8", "--z0", "4", "--psi-t", "90"],
+    ["cycle", "--w-ref", "10", "--delta", "0", "--z0", "4", "--psi-t", "90"],
+    ["cycle", "--w-ref", "10", "--delta", "0.8", "--z0", "4", "--psi-t", "nan"],
+    ["min-wind", "--delta", "-1", "--z0", "4"],
+])
+def test_cli_bad_input_exits_2_with_one_line(argv, tmp_path, capsys):
+    assert run([*argv, "--json", str(tmp_path / "out.json")]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.startswith("error: ") and "\n" not in err
+    assert not (tmp_path / "out.json").exists()
+
+
+def test_command_module_exit_status_and_layering():
+    """``python -m ds_mission.optimal_control`` exits 2 on bad input; the package imports no
+    ROS module."""
+    bad = subprocess.run([sys.executable, "-m", "ds_mission.optimal_control", "min-wind", "--delta", "0", "--z0", "4",
+                          "--json", "/dev/null"], capture_output=True, text=True)
+    assert bad.returncode == 2 and bad.stderr.count("\n") == 1
+    code = ("import sys, ds_mission.optimal_control, ds_mission.analysis.optimal_control.sweeps, "
+            "ds_mission.analysis.optimal_control.figures; "
+            "bad = [m for m in sys.modules if m.split('.')[0] in ('rclpy', 'ds_msgs_py') or m.endswith('_node')]; "
+            "print(bad); sys.exit(bool(bad))")
+    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
+    assert done.returncode == 0, done.stdout + done.stderr
