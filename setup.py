@@ -30,7 +30,6 @@ setup(
         "casadi==3.8.2",
         "numba==0.68.1",
         "ray[default]==2.61.0",
-        "tqdm>=4.66",
     ],
     extras_require={"test": ["pytest>=8"]},
     entry_points={

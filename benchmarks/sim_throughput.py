@@ -106,7 +106,7 @@ def arithmetic_floor(n: int = 8192, repeats: int = 200) -> dict[str, float]:
     batch.seed(list(range(n)))
     batch.reset_slots(np.arange(n))
     controls = AeroControls.from_controls(np.zeros(n), np.full(n, 0.9), cfg.glider)
-    state, wind = batch.state, batch.wind
+    state, wind = batch.episodes.state, batch.wind
     k = cfg.glider.steps_per_decision
 
     def timed(fn) -> float:
@@ -117,15 +117,15 @@ def arithmetic_floor(n: int = 8192, repeats: int = 200) -> dict[str, float]:
 
     batch.set_physical_controls(np.zeros(n), np.full(n, 0.9))
     batch.begin_decision()
-    start_state, start_time, start_trig = batch.state.copy(), batch.time.copy(), batch._trig.copy()
+    start_state, start_time, start_trig = batch.episodes.state.copy(), batch.episodes.time.copy(), batch._trig.copy()
 
     def compiled_decision() -> None:  # the kernel alone, from the same start every time
-        batch.state[:], batch.time[:], batch._trig[:], batch._code[:] = start_state, start_time, start_trig, 0
+        batch.episodes.state[:], batch.episodes.time[:], batch._trig[:], batch._code[:] = start_state, start_time, start_trig, 0
         batch.run_kernel(k)
 
     kernel = timed(compiled_decision)
     trig = k * timed(lambda: (np.cos(state[1]), np.sin(state[1]), np.cos(state[2]), np.sin(state[2])))
-    wind_eval = k * timed(lambda: batch.wind_field.sample(batch.wind_params, state[3], state[4], state[5]))
+    wind_eval = k * timed(lambda: batch.wind_field.sample(batch.episodes.wind_params, state[3], state[4], state[5]))
     kinematics = k * timed(lambda: Kinematics.of(state, wind))
     derivative = k * timed(lambda: state + cfg.glider.t_sim * state_derivative(state, controls, wind, 9.81))
     return {"compiled kernel: k Euler steps + end checks": kernel,

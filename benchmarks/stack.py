@@ -30,7 +30,7 @@ from rclpy.executors import SingleThreadedExecutor
 
 from ds_mission.replay import ObservationFeeder
 from ds_mission.stack import StackConfig, fly
-from ds_mission.stand_in_policy import export_untrained
+from ds_policy.stand_in import export_untrained
 from ds_msgs_py.node_tools import config_arguments, config_overrides, spin_until
 from ds_msgs_py.topics import SIM, Observation, pack_observation, to_stamp
 from ds_policy.policy_file import POLICY_DIR, load_policy

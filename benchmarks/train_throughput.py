@@ -24,7 +24,7 @@ import torch
 from ds_policy.config import PROFILES, TrainConfig
 from ds_policy.ppo import PPOAgent
 from ds_policy.sac import ReplayBuffer, SACAgent
-from ds_policy.train import training_env_config
+from ds_policy.config import training_env_config
 from ds_sim.vector_env import DynamicSoaringVectorEnv
 
 

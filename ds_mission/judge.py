@@ -2,9 +2,8 @@
 
 :class:`MissionJudge` keeps its own :class:`ds_sim.batch.SoaringBatch` with the mission's episode
 (same seed and reset options as the simulator's) for the target and the end conditions
-(``SoaringBatch.end_conditions``), and applies the env's order: success before crash; of the
-crash reasons altitude before airspeed before flight-path angle, and a non-finite state above
-all; timeout after N decisions. The reset state is not judged (the env does not judge it).
+(``SoaringBatch.end_conditions``), classified by the env's own rule
+(:func:`ds_sim.outcomes.classify_end`); timeout after N decisions. The reset state is not judged (the env does not judge it).
 """
 
 from __future__ import annotations
@@ -18,9 +17,7 @@ from ds_msgs_py.topics import StateSample
 from ds_sim.batch import SoaringBatch
 from ds_sim.config import EnvConfig
 from ds_sim.dynamics import energy
-from ds_sim.outcomes import CRASH_REASONS
-
-_ALTITUDE, _AIRSPEED, _STEEP, _NONFINITE = (str(r) for r in CRASH_REASONS[1:5])
+from ds_sim.outcomes import CRASH_REASONS, OUTCOMES, RUNNING, classify_end
 
 
 @dataclass(frozen=True)
@@ -42,18 +39,18 @@ class MissionJudge:
         self.batch.seed([seed])
         self.batch.reset_slots(np.array([0]), options or None)
         self.k = config.glider.steps_per_decision
-        self.initial_state = self.batch.state[:, 0].copy()
-        self.initial_energy = float(energy(self.batch.state, config.glider)[0])
+        self.initial_state = self.batch.episodes.state[:, 0].copy()
+        self.initial_energy = float(energy(self.batch.episodes.state, config.glider)[0])
 
     @property
     def target(self) -> tuple[float, float]:
         """Target position (m, world) at t = 0."""
-        return float(self.batch.target0[0, 0]), float(self.batch.target0[1, 0])
+        return float(self.batch.episodes.target0[0, 0]), float(self.batch.episodes.target0[1, 0])
 
     @property
     def target_velocity(self) -> tuple[float, float]:
         """Target velocity (m/s, world); zero for a static target."""
-        return float(self.batch.target_velocity[0, 0]), float(self.batch.target_velocity[1, 0])
+        return float(self.batch.episodes.target_velocity[0, 0]), float(self.batch.episodes.target_velocity[1, 0])
 
     def target_at(self, seconds: float) -> tuple[float, float]:
         tx, ty = self.batch.target(np.array([seconds]))
@@ -73,19 +70,13 @@ class MissionJudge:
         if sample.step == 0:
             return None
         b = self.batch
-        b.state[:, 0] = sample.state
-        b.time[0] = sample.time
+        b.episodes.state[:, 0] = sample.state
+        b.episodes.time[0] = sample.time
         decisions = -(-sample.step // self.k)  # the decision under way counts, as in the env
         with np.errstate(invalid="ignore"):
-            success, low, slow, steep = (bool(m[0]) for m in b.end_conditions())
-        if success:
-            return Verdict("success", "", sample.time, decisions)
-        if low or slow or steep:
-            if not np.all(np.isfinite(sample.state)):
-                reason = _NONFINITE
-            else:
-                reason = _ALTITUDE if low else _AIRSPEED if slow else _STEEP
-            return Verdict("crash", reason, sample.time, decisions)
+            code, reason = (int(c[0]) for c in classify_end(*b.end_conditions()))
+        if code != RUNNING:
+            return Verdict(str(OUTCOMES[code]), str(CRASH_REASONS[reason]), sample.time, decisions)
         if sample.step % self.k == 0 and decisions >= self.config.max_decisions:
             return Verdict("timeout", f"{self.config.max_decisions} decisions without reaching the target",
                            sample.time, decisions)

@@ -100,7 +100,7 @@ class MissionNode(StackNode):
         self.pubs = {name: publisher(self, name)
                      for name in ("/ds/mission", "/ds/target", "/ds/mission_status")}
         self.verdict: Verdict | None = None
-        b = self.judge.batch
+        b = self.judge.batch.episodes
         self.last = StateSample(self.judge.initial_state, float(b.bank[0]), float(b.lift_coefficient[0]), 0.0, 0)
         self.autopilot = "policy"
         subscription(self, "/ds/state_vector", self._on_state)
@@ -110,8 +110,8 @@ class MissionNode(StackNode):
         tx, ty = self.mission.target
         self.get_logger().info(
             f"mission {self.cfg.episode}: seed {plan.seed}, "
-            f"psi_t = {math.degrees(float(self.judge.batch.psi_t[0])):.1f} deg, "
-            f"w_ref = {float(self.judge.batch.wind_params.w_ref[0]):.2f} m/s, target ({tx:.1f}, {ty:.1f}) m"
+            f"psi_t = {math.degrees(float(self.judge.batch.episodes.psi_t[0])):.1f} deg, "
+            f"w_ref = {float(self.judge.batch.episodes.wind_params.w_ref[0]):.2f} m/s, target ({tx:.1f}, {ty:.1f}) m"
             + (f" moving at {self.mission.target_velocity} m/s" if self.moving else "")
             + (f", observation noise {env_config.obs_noise:g}" if env_config.obs_noise > 0 else ""))
         self._publish_status("mission published")

@@ -46,7 +46,8 @@ from ds_msgs_py.topics import (
 )
 from ds_policy.observation_node import ObservationConfig, ObservationNode
 from ds_policy.policy_file import PolicyFileError, read_metadata
-from ds_policy.policy_node import PolicyConfig, PolicyNode, resolve_policy_file
+from ds_policy.checkpoints import resolve_policy_file
+from ds_policy.policy_node import PolicyConfig, PolicyNode
 from ds_sim.sim_node import SimConfig, SimulatorNode
 
 MODULES = {SIM: "ds_sim.sim_node", OBSERVATION: "ds_policy.observation_node", POLICY: "ds_policy.policy_node",

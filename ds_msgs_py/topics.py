@@ -29,6 +29,8 @@ from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray, MultiArrayDimension, String
 
+from ds_sim.actions import ActionMap
+
 WORLD_FRAME = "world"
 BODY_FRAME = "glider"
 
@@ -247,21 +249,6 @@ def unpack_odometry(msg: Odometry) -> tuple[np.ndarray, float]:
 
 
 # --------------------------------------------------------------------------- wind
-@dataclass(frozen=True)
-class WindReading:
-    """Wind at the bird (m/s, world) and its vertical gradient dW/dz (1/s, world)."""
-
-    wx: float
-    wy: float
-    dz_x: float
-    dz_y: float
-
-    @property
-    def shear(self) -> float:
-        """sigma = |dW/dz| in 1/s."""
-        return math.hypot(self.dz_x, self.dz_y)
-
-
 def pack_vector(seconds: float, x: float, y: float, z: float = 0.0, frame: str = WORLD_FRAME) -> Vector3Stamped:
     """A ``Vector3Stamped`` (used by ``/ds/wind``, ``/ds/wind_gradient``, ``/ds/action``, latency)."""
     msg = Vector3Stamped()
@@ -318,40 +305,6 @@ def unpack_observation(msg: JointState, features: tuple[str, ...], clip: float) 
 
 
 # --------------------------------------------------------------------------- action
-@dataclass(frozen=True)
-class ActionMap:
-    """The policy's action map: phi = bank_limit a[0], C_L = cl_min + (cl_max - cl_min)/2 (a[1] + 1).
-
-    The policy node sends (phi, C_L) computed exactly as ``SoaringBatch.set_controls`` computes
-    them, and the simulator holds them with ``SoaringBatch.set_physical_controls``: an action
-    crosses the message in physical units without changing the flight by a single bit.
-    """
-
-    bank_limit: float  # rad
-    cl_min: float
-    cl_max: float
-
-    @classmethod
-    def from_glider(cls, glider: Any) -> "ActionMap":
-        """The map of a :class:`ds_sim.config.GliderParams` (what the simulator applies)."""
-        return cls(math.radians(glider.bank_limit_deg), glider.cl_min, glider.cl_max)
-
-    @classmethod
-    def from_metadata(cls, metadata: dict[str, Any]) -> "ActionMap":
-        """The map stored in a policy file's metadata (``action_map``)."""
-        m = metadata["action_map"]
-        return cls(math.radians(m["bank_limit_deg"]), m["cl_min"], m["cl_max"])
-
-    @property
-    def cl_half_span(self) -> float:
-        return 0.5 * (self.cl_max - self.cl_min)
-
-    def to_controls(self, action: np.ndarray) -> tuple[float, float]:
-        """Action in [-1, 1]^2 -> (phi rad, C_L), computed as ``SoaringBatch.set_controls`` does."""
-        a = np.asarray(action, dtype=np.float64)
-        return float(self.bank_limit * a[0]), float(self.cl_min + self.cl_half_span * (a[1] + 1.0))
-
-
 def pack_action(stamp: Time, bank: float, lift_coefficient: float) -> Vector3Stamped:
     """``/ds/action``: x = phi (rad), y = C_L, z = 0; stamp = the observation's."""
     msg = Vector3Stamped()

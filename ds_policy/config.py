@@ -10,6 +10,8 @@ from __future__ import annotations
 from dataclasses import asdict, dataclass, field, fields, replace
 from typing import Any
 
+from ds_sim.config import EnvConfig, make_config
+
 
 @dataclass(frozen=True)
 class EnvSettings:
@@ -155,6 +157,27 @@ PROFILES: dict[str, TrainConfig] = {
         checkpoint_every_steps=20_000,
     ),
 }
+
+
+def training_env_config(settings: EnvSettings, psi_t_range: tuple[float, float]) -> EnvConfig:
+    """The env the agent trains in (oversampling shares included)."""
+    return make_config(
+        observation_set=settings.observation_set,
+        reward=settings.reward,
+        z_min=settings.z_min,
+        max_decisions=settings.max_decisions,
+        psi_t_range_deg=psi_t_range,
+        weak_wind_fraction=settings.weak_wind_fraction,
+        weak_wind_range=settings.weak_wind_range,
+        psi_t_edge_fraction=settings.psi_t_edge_fraction,
+        psi_t_edge_width=settings.psi_t_edge_width,
+    )
+
+
+def test_env_config(settings: EnvSettings) -> EnvConfig:
+    """The paper's test distribution for the trained observation set and reward."""
+    return make_config(observation_set=settings.observation_set, reward=settings.reward,
+                       z_min=settings.z_min, max_decisions=settings.max_decisions)
 
 
 def _coerce(template: Any, text: str) -> Any:

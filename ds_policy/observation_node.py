@@ -5,12 +5,11 @@ Subscribes to ``/ds/state_vector``, ``/ds/wind``, ``/ds/wind_gradient`` (every p
 steps that start a decision (step % k == 0), stamped with that step's time.
 
 The vector is built by :func:`ds_sim.observations.build_observation` with the observation set
-and scaling stored in the policy file's metadata (parameter ``policy``), then non-finite values
-are mapped as ``SoaringBatch.observe`` maps them, so it is bit-identical to the env's
-observation. Observation noise (the paper's generalization setup) is injected when the mission
+and scaling stored in the policy file's metadata (parameter ``policy``), which also maps
+non-finite values, so it is bit-identical to the env's observation. Observation noise (the paper's generalization setup) is injected when the mission
 asks for it (``config.obs_noise`` > 0): Gaussian noise of that std on the scaled vector, drawn
-from the generator of the mission's seed after its reset draws, i.e. the very numbers the env
-would draw.
+from :func:`ds_sim.scenario.noise_generator` of the mission's seed, i.e. the very numbers the
+env would draw.
 """
 
 from __future__ import annotations
@@ -36,11 +35,11 @@ from ds_msgs_py.topics import (
     unpack_mission,
     unpack_state_vector,
 )
-from ds_policy.policy_file import PolicyFileError, read_metadata
-from ds_policy.policy_node import resolve_policy_file, spec_from_metadata
+from ds_policy.checkpoints import resolve_policy_file
+from ds_policy.policy_file import PolicyFileError, read_metadata, spec_from_metadata
 from ds_sim.config import EnvConfig
 from ds_sim.observations import ObservationSpec, build_observation
-from ds_sim.scenario import DRAWS_PER_RESET
+from ds_sim.scenario import noise_generator
 from ds_sim.wind import WindSample
 
 _PENDING_LIMIT = 64  # partial step readings kept while waiting for the rest (or the mission)
@@ -63,8 +62,7 @@ class ObservationBuilder:
         config = EnvConfig.from_dict(mission.config)
         self.k = config.glider.steps_per_decision
         self.noise_std = config.obs_noise
-        self.rng = np.random.default_rng(mission.seed)
-        self.rng.random(DRAWS_PER_RESET)  # the reset's draws: the env's noise comes next
+        self.rng = noise_generator(mission.seed)
 
     def build(self, sample: StateSample, wind: tuple[float, float], gradient: tuple[float, float]) -> Observation:
         """The observation at ``sample``'s step (scaled, noisy if asked, clipped, float32)."""
@@ -75,7 +73,6 @@ class ObservationBuilder:
             noise = self.noise_std * self.rng.standard_normal(self.spec.size)[None]
         with np.errstate(all="ignore"):
             obs = build_observation(self.spec, sample.state[:, None], sensed, np.array([tx]), np.array([ty]), noise)
-        obs = np.nan_to_num(obs, nan=0.0, posinf=self.spec.clip, neginf=-self.spec.clip)
         return Observation(to_stamp(sample.time), self.spec.name, self.spec.features, obs[0])
 
 

@@ -24,6 +24,7 @@ from typing import Any
 
 from ds_policy.config import DEFAULT_POLICY_STAGES, stage_command
 from ds_policy.policy_file import read_metadata
+from ds_sim.outcomes import OUTCOME_NAMES
 
 
 def _pct(value: float) -> str:
@@ -66,7 +67,7 @@ def card(policy_path: Path, report: dict[str, Any], report_dir: str,
     numbers = {
         "policy": str(policy_path), "algorithm": meta["algorithm"], "observation_set": meta["observation_set"],
         "reward": meta["reward"], "training_steps": steps_at_export, "training_steps_all_stages": total_steps, "training_wall_time_s": training["wall_time_s"],
-        "stages": stages, "test": {k: first[k] for k in ("success", "crash", "timeout", "crash_reasons")},
+        "stages": stages, "test": {k: first[k] for k in (*OUTCOME_NAMES, "crash_reasons")},
         "test_command": report["command"], "test_seed": report["seed"], "episodes": first["episodes"],
         "by_bin": test["by_bin"], "selection_evaluations": training.get("evaluations", []),
     }
@@ -91,7 +92,7 @@ def card(policy_path: Path, report: dict[str, Any], report_dir: str,
         "| outcome | rate | Wilson 95 % | count |",
         "|---|---|---|---|",
     ]
-    for name in ("success", "crash", "timeout"):
+    for name in OUTCOME_NAMES:
         o = first[name]
         lines.append(f"| {name} | {_pct(o['rate'])} | [{_pct(o['ci_low'])}, {_pct(o['ci_high'])}] | {o['count']} |")
     lines += ["", "Paper (E1, Rwd.1, 2e8 steps on a GPU cluster): Test SR 97.3 % +- 0.8 %.", ""]
@@ -109,7 +110,7 @@ def card(policy_path: Path, report: dict[str, Any], report_dir: str,
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("policy", type=Path)
-    parser.add_argument("--report", type=Path, required=True, help="a ds_mission.evaluate --suite test output folder")
+    parser.add_argument("--report", type=Path, required=True, help="a ds_mission.analysis.evaluate --suite test output folder")
     parser.add_argument("--out", type=Path, required=True, help="output path without suffix")
     parser.add_argument("--stages", type=Path, default=None, help="run root of the default-policy stages")
     parser.add_argument("--through", choices=list(DEFAULT_POLICY_STAGES), default=list(DEFAULT_POLICY_STAGES)[-1],

@@ -5,7 +5,7 @@ Format (version 1, documented in docs/policy-format.md):
 - ``forward(obs: Tensor[B, n] float32) -> Tensor[B, 2] float32`` maps observations exactly as the
   environment produces them for the policy's observation set (scaled and clipped; any running
   normalisation is inside the module) to deterministic actions in [-1, 1]
-  (phi = 80 deg a[0], C_L = -0.2 + 0.85 (a[1] + 1)).
+  (the glider's :class:`ds_sim.actions.ActionMap`: phi = 80 deg a[0], C_L = -0.2 + 0.85 (a[1] + 1)).
 - ``metadata.json``: ``format`` ("soaring-autopilot-policy"), ``format_version``, ``algorithm``,
   ``observation_set``, ``observation`` (features, scales, units, clip), ``reward``,
   ``action_map``, ``env_config``, ``training`` (steps, wall time, command, ...), ``git_commit``
@@ -24,19 +24,16 @@ from typing import Any
 import numpy as np
 import torch
 
+from ds_sim.actions import ActionMap
+from ds_sim.config import EnvConfig
+from ds_sim.observations import ObservationSpec
+
 FORMAT_NAME = "soaring-autopilot-policy"
 FORMAT_VERSION = 1
 METADATA_FILE = "metadata.json"
 POLICY_DIR = Path(__file__).resolve().parent / "policies"
 REQUIRED_KEYS = ("format", "format_version", "algorithm", "observation_set", "observation", "reward",
                  "action_map", "env_config")
-ACTION_MAP = {
-    "bank_rad": "radians(bank_limit_deg) * a[0]",
-    "lift_coefficient": "cl_min + (cl_max - cl_min) / 2 * (a[1] + 1)",
-    "bank_limit_deg": 80.0,
-    "cl_min": -0.2,
-    "cl_max": 1.5,
-}
 
 
 class PolicyFileError(ValueError):
@@ -54,8 +51,12 @@ def git_commit() -> str:
 
 
 def export_policy(actor: torch.nn.Module, path: str | Path, metadata: dict[str, Any]) -> Path:
-    """Script ``actor`` (deterministic, obs -> action in [-1, 1]) and save it with ``metadata``."""
-    meta = {"format": FORMAT_NAME, "format_version": FORMAT_VERSION, "action_map": ACTION_MAP,
+    """Script ``actor`` (deterministic, obs -> action in [-1, 1]) and save it with ``metadata``;
+    the ``action_map`` entry is that of the glider in ``metadata["env_config"]``."""
+    if "env_config" not in metadata:
+        raise PolicyFileError("policy metadata lacks ['env_config']")
+    action_map = ActionMap.from_glider(EnvConfig.from_dict(metadata["env_config"]).glider).to_metadata()
+    meta = {"format": FORMAT_NAME, "format_version": FORMAT_VERSION, "action_map": action_map,
             "git_commit": git_commit(), **metadata}
     missing = [k for k in REQUIRED_KEYS if k not in meta]
     if missing:
@@ -187,3 +188,10 @@ def load_policy(path: str | Path = "default") -> LoadedPolicy:
     if actions.shape != (3, 2) or not np.all(np.isfinite(actions)) or np.abs(actions).max() > 1.0 + 1e-6:
         raise PolicyFileError(f"{path}: probe actions must be finite, of shape (B, 2), in [-1, 1]; got {actions!r}")
     return policy
+
+
+def spec_from_metadata(meta: dict) -> ObservationSpec:
+    """The :class:`ObservationSpec` a policy file was trained with."""
+    obs = meta["observation"]
+    return ObservationSpec(meta["observation_set"], tuple(obs["features"]), tuple(float(s) for s in obs["scales"]),
+                           float(obs.get("clip", 10.0)))

@@ -18,10 +18,8 @@ from __future__ import annotations
 
 import ds_msgs_py  # noqa: F401  (loopback discovery before rclpy loads)
 
-import tempfile
 import time
 from dataclasses import dataclass
-from pathlib import Path
 
 import numpy as np
 import torch
@@ -32,7 +30,6 @@ from ds_msgs_py.node_tools import GatedPublisher, StackNode, declare_config, pub
 from ds_msgs_py.topics import (
     CORE_ROLES,
     POLICY_STATUS_NAME,
-    ActionMap,
     MessageError,
     Status,
     pack_action,
@@ -41,11 +38,9 @@ from ds_msgs_py.topics import (
     stamp_seconds,
     unpack_observation,
 )
-from ds_policy.policy_file import LoadedPolicy, PolicyFileError, export_policy, load_policy, resolve_policy_path
-from ds_sim.observations import ObservationSpec, observation_spec
-
-CHECKPOINT_SUFFIX = ".ckpt"
-
+from ds_policy.checkpoints import load_any
+from ds_policy.policy_file import LoadedPolicy, PolicyFileError, spec_from_metadata
+from ds_sim.actions import ActionMap
 
 @dataclass(frozen=True)
 class PolicyConfig:
@@ -54,56 +49,6 @@ class PolicyConfig:
     policy: str = "default"
     threads: int = 1  # torch intra-op threads (batch-1 inference gains nothing from more)
     roles: tuple[str, ...] = CORE_ROLES
-
-
-def export_checkpoint(path: Path) -> Path:
-    """Export the deterministic policy of a PPO training checkpoint to a temporary policy file."""
-    from ds_policy.config import config_from_dict
-    from ds_policy.ppo import PPOAgent
-    from ds_policy.train import test_env_config
-
-    try:
-        payload = torch.load(path, map_location="cpu", weights_only=False)
-        if payload.get("algorithm") != "ppo":
-            raise PolicyFileError(f"{path}: training checkpoints of {payload.get('algorithm')!r} cannot be exported "
-                                  "here (only ppo); export it with ds_policy.train")
-        train_cfg = config_from_dict(payload["config"])
-        env_cfg = test_env_config(train_cfg.env)
-        spec = observation_spec(env_cfg)
-        agent = PPOAgent(spec.size, train_cfg)
-        agent.load_state_dict(payload["agent"])
-    except PolicyFileError:
-        raise
-    except Exception as exc:  # torch.load and state-dict loading raise many kinds
-        raise PolicyFileError(f"{path} is neither a policy file nor a usable training checkpoint: {exc}") from None
-    out = Path(tempfile.mkdtemp(prefix="ds_policy_")) / f"{path.stem}.pt"
-    return export_policy(agent.policy(), out, {
-        "algorithm": "ppo", "observation_set": spec.name, "observation": spec.to_dict(),
-        "reward": env_cfg.reward, "env_config": env_cfg.to_dict(),
-        "training": {"steps": payload.get("step"), "exported_from": str(path)},
-    })
-
-
-def resolve_policy_file(name_or_path: str) -> Path:
-    """The policy file of a policy file, a shipped name or a training checkpoint (exported)."""
-    path = resolve_policy_path(name_or_path)
-    if path.suffix == CHECKPOINT_SUFFIX:
-        if not path.exists():
-            raise PolicyFileError(f"training checkpoint {path} does not exist")
-        path = export_checkpoint(path)
-    return path
-
-
-def load_any(name_or_path: str) -> LoadedPolicy:
-    """A validated policy from a policy file, a shipped name or a training checkpoint."""
-    return load_policy(resolve_policy_file(name_or_path))
-
-
-def spec_from_metadata(meta: dict) -> ObservationSpec:
-    """The :class:`ObservationSpec` a policy file was trained with."""
-    obs = meta["observation"]
-    return ObservationSpec(meta["observation_set"], tuple(obs["features"]), tuple(float(s) for s in obs["scales"]),
-                           float(obs.get("clip", 10.0)))
 
 
 class PolicyNode(StackNode):

@@ -1,7 +1,8 @@
 """PPO with a clipped objective and GAE over the batched environment (read top to bottom).
 
-One iteration: T decisions in each of the B envs with the sampling policy, generalised advantage
-estimates, then ``epochs`` passes of minibatch updates of actor and critic. Observations are
+One iteration (:func:`train_ppo`): T decisions in each of the B envs with the sampling policy,
+generalised advantage estimates, then ``epochs`` passes of minibatch updates of actor and
+critic. The run directory, evaluation, checkpoints and resume are :mod:`ds_policy.run`'s. Observations are
 normalised by a running mean/std that is part of the exported policy; rewards are scaled by the
 running std of the discounted return. Timeouts are treated as terminal (the -15 penalty makes
 them part of the task).
@@ -10,6 +11,8 @@ them part of the task).
 from __future__ import annotations
 
 import copy
+import time
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -18,6 +21,7 @@ from torch import nn
 
 from ds_policy.config import PPOConfig, TrainConfig
 from ds_policy.networks import DeterministicPolicy, GaussianActor, RunningNormalizer, mlp
+from ds_policy.run import TrainingRun
 
 
 def gae(rewards: np.ndarray, values: np.ndarray, dones: np.ndarray, last_value: np.ndarray,
@@ -139,3 +143,56 @@ class PPOAgent:
         if scaler["returns"].shape != self.return_scaler.returns.shape:
             scaler["returns"] = np.zeros_like(self.return_scaler.returns)
         vars(self.return_scaler).update(scaler)
+
+
+def train_ppo(cfg: TrainConfig, run: TrainingRun, resume: dict[str, Any] | None,
+              init_from: dict[str, Any] | None = None) -> Path:
+    """The PPO loop; ``resume`` continues this run's checkpoint, ``init_from`` starts from another
+    run's networks and normaliser (fresh optimiser, schedule, curriculum and counters)."""
+    p = cfg.ppo
+    env = run.env
+    agent = PPOAgent(env.single_observation_space.shape[0], cfg)
+    generator = torch.Generator().manual_seed(cfg.seed)
+    iteration = 0
+    run.begin(resume)
+    if resume is not None:
+        agent.load_state_dict(resume["agent"])
+        generator.set_state(resume["generator"])
+        iteration = resume["iteration"]
+    elif init_from is not None:
+        agent.load_state_dict({k: v for k, v in init_from["agent"].items() if k != "optimizer"})
+        run.continue_stages(init_from)
+    per_iter = cfg.env.num_envs * p.rollout_steps
+    shape = (p.rollout_steps, cfg.env.num_envs)
+
+    def algorithm_state() -> dict[str, Any]:
+        return {"agent": agent.state_dict(), "generator": generator.get_state(), "iteration": iteration}
+
+    while not run.done:
+        run.pause_if_asked(algorithm_state)
+        t0 = time.time()
+        lr = agent.set_learning_rate(run.step / cfg.total_steps)
+        buf_obs = torch.zeros((*shape, run.obs.shape[1]))
+        buf_act = torch.zeros((*shape, 2))
+        buf_logp, buf_val = torch.zeros(shape), torch.zeros(shape)
+        rewards, dones = np.zeros(shape), np.zeros(shape)
+        for t in range(p.rollout_steps):
+            norm, action, logp, value = agent.act(run.obs)
+            buf_obs[t], buf_act[t], buf_logp[t], buf_val[t] = norm, action, logp, value
+            run.obs, reward, terminated, truncated, info = env.step(action.clamp(-1.0, 1.0).numpy())
+            done = terminated | truncated
+            rewards[t] = agent.return_scaler(reward, done) if p.normalize_returns else reward
+            dones[t] = done
+            run.record_endings(info)
+        advantages, returns = gae(rewards, buf_val.numpy(), dones, agent.value(run.obs), p.gamma, p.gae_lambda)
+        batch = {"obs": buf_obs.reshape(-1, run.obs.shape[1]), "actions": buf_act.reshape(-1, 2),
+                 "log_probs": buf_logp.reshape(-1), "advantages": torch.from_numpy(advantages).float().reshape(-1),
+                 "returns": torch.from_numpy(returns).float().reshape(-1)}
+        stats = agent.update(batch, generator)
+        iteration += 1
+        run.advance(per_iter)
+        speed = per_iter / (time.time() - t0)
+        eval_sr = run.evaluate_if_due(agent.policy)
+        run.log_iteration(speed, eval_sr, {"lr": lr, **stats}, f"std {stats['action_std']:.3f}")
+        run.checkpoint_if_due(algorithm_state)
+    return run.finish(agent.policy(), algorithm_state)

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import copy
 import time
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -18,8 +19,8 @@ import torch
 from torch import nn
 
 from ds_policy.config import SACConfig, TrainConfig
-from ds_policy.curriculum import PsiTCurriculum
 from ds_policy.networks import DeterministicPolicy, QCritic, RunningNormalizer, SquashedGaussianActor
+from ds_policy.run import TrainingRun
 
 
 def sac_target(reward: torch.Tensor, done: torch.Tensor, q1_next: torch.Tensor, q2_next: torch.Tensor,
@@ -138,77 +139,60 @@ class SACAgent:
             self.log_alpha.copy_(state["log_alpha"])
 
 
-def train_sac(cfg: TrainConfig, run: Any, resume: dict[str, Any] | None) -> Any:
-    """The SAC training loop (same run directory, logging and checkpoints as PPO)."""
-    from ds_policy.train import STOP, pause, record_endings, training_env_config
-    from ds_sim.vector_env import DynamicSoaringVectorEnv
-
+def train_sac(cfg: TrainConfig, run: TrainingRun, resume: dict[str, Any] | None,
+              init_from: dict[str, Any] | None = None) -> Path:
+    """The SAC loop; ``resume`` continues this run's checkpoint (replay buffer included),
+    ``init_from`` starts from another run's networks and replay buffer (fresh optimisers,
+    curriculum and counters)."""
     c = cfg.sac
-    curriculum = PsiTCurriculum(cfg.curriculum)
-    env = DynamicSoaringVectorEnv(cfg.env.num_envs, training_env_config(cfg.env, curriculum.range_deg))
+    env = run.env
     obs_size = env.single_observation_space.shape[0]
     agent = SACAgent(obs_size, cfg)
     buffer = ReplayBuffer(c.buffer_size, obs_size)
     rng = np.random.default_rng(cfg.seed)
-    if resume is None:
-        obs, _ = env.reset(seed=cfg.seed * 100_000)
-        step, updates, debt = 0, 0, 0.0
-        next_eval, next_ckpt = cfg.eval_every_steps, cfg.checkpoint_every_steps
-    else:
+    updates, debt = 0, 0.0
+    run.begin(resume)
+    if resume is not None:
         agent.load_state_dict(resume["agent"])
-        curriculum.load_state_dict(resume["curriculum"])
-        env.batch, env._started, obs = resume["env_batch"], True, resume["obs"]
-        if "buffer" in resume:
-            buffer = resume["buffer"]
-        rng = resume["rng"]
-        step, updates, debt = resume["step"], resume["updates"], resume["debt"]
-        next_eval, next_ckpt = resume["next_eval"], resume["next_ckpt"]
-        run.restore(resume)
+        buffer, rng, updates, debt = resume["buffer"], resume["rng"], resume["updates"], resume["debt"]
+    elif init_from is not None:
+        agent.load_state_dict({k: v for k, v in init_from["agent"].items() if not k.endswith("_opt")})
+        buffer = init_from["buffer"]
+        run.continue_stages(init_from)
 
-    def checkpoint() -> None:
-        run.save_checkpoint({"algorithm": "sac", "agent": agent.state_dict(), "curriculum": curriculum.state_dict(),
-                             "env_batch": env.batch, "obs": obs, "buffer": buffer, "rng": rng, "step": step,
-                             "updates": updates, "debt": debt, "next_eval": next_eval, "next_ckpt": next_ckpt})
+    def algorithm_state() -> dict[str, Any]:
+        return {"agent": agent.state_dict(), "buffer": buffer, "rng": rng, "updates": updates, "debt": debt}
 
     stats: dict[str, float] = {}
     window_start, window_steps = time.time(), 0
-    while step < cfg.total_steps:
-        if STOP.should_stop(cfg, step):
-            pause(run, step, checkpoint)
-        if step < c.warmup_steps:
+    while not run.done:
+        run.pause_if_asked(algorithm_state)
+        if run.step < c.warmup_steps:
             action = rng.uniform(-1.0, 1.0, (env.num_envs, 2)).astype(np.float32)
         else:
-            action = agent.act(obs)
+            action = agent.act(run.obs)
         next_obs, reward, terminated, truncated, info = env.step(action)
         done = terminated | truncated
         real_next = next_obs.copy()
         if "_final_obs" in info:
             real_next[info["_final_obs"]] = info["final_obs"][info["_final_obs"]]
-        buffer.add(obs, action, reward, real_next, done)
-        record_endings(info, run, curriculum)
-        obs = next_obs
-        step += env.num_envs
+        buffer.add(run.obs, action, reward, real_next, done)
+        run.record_endings(info)
+        run.obs = next_obs
         window_steps += env.num_envs
-        if step >= c.warmup_steps:
+        if run.step + env.num_envs >= c.warmup_steps:
             debt += c.updates_per_env_step
             while debt >= 1.0:
                 stats = agent.update(buffer.sample(c.batch_size, rng))
                 updates += 1
                 debt -= 1.0
-        if curriculum.maybe_widen(step):
-            env.set_psi_t_range(*curriculum.range_deg)
-        eval_sr = float("nan")
-        if step >= next_eval:
-            eval_sr = run.evaluate_and_export(agent.policy(), step)
-            next_eval += cfg.eval_every_steps
+        run.advance(env.num_envs)
+        eval_sr = run.evaluate_if_due(agent.policy)
         now = time.time()
         if now - window_start >= cfg.log_every_seconds or not np.isnan(eval_sr):
             speed = window_steps / max(now - window_start, 1e-9)
             losses = {k: stats.get(k, float("nan")) for k in ("critic_loss", "actor_loss", "alpha", "entropy")}
-            run.log_iteration(step, speed, curriculum, eval_sr, {"updates": updates, **losses},
-                              f"alpha {losses['alpha']:.3f}")
+            run.log_iteration(speed, eval_sr, {"updates": updates, **losses}, f"alpha {losses['alpha']:.3f}")
             window_start, window_steps = now, 0
-        if step >= next_ckpt:
-            checkpoint()
-            next_ckpt += cfg.checkpoint_every_steps
-    return run.finish(agent.policy(), step, checkpoint)
+        run.checkpoint_if_due(algorithm_state)
+    return run.finish(agent.policy(), algorithm_state)

@@ -11,6 +11,8 @@ import math
 from dataclasses import asdict, dataclass, field, fields, replace
 from typing import Any
 
+from ds_sim.features import OBSERVATION_SETS
+
 
 @dataclass(frozen=True)
 class GliderParams:
@@ -233,8 +235,6 @@ class EnvConfig:
 
     def validate(self) -> None:
         """Raise ``ValueError`` naming the first malformed field."""
-        from ds_sim.observations import OBSERVATION_SETS
-
         if self.observation_set not in OBSERVATION_SETS:
             raise ValueError(
                 f"observation_set must be one of {sorted(OBSERVATION_SETS)}, got {self.observation_set!r}"

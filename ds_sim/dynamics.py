@@ -148,6 +148,29 @@ def energy(state: np.ndarray, glider: GliderParams) -> np.ndarray:
     return glider.mass * (0.5 * state[0] ** 2 + glider.gravity * state[5])
 
 
+def kinetic_energy(u: np.ndarray, glider: GliderParams) -> np.ndarray:
+    """e_k = m u^2 / 2 in J for airspeed u (m/s)."""
+    return 0.5 * glider.mass * u**2
+
+
+def potential_energy(z: np.ndarray, glider: GliderParams) -> np.ndarray:
+    """e_p = m g z in J for altitude z (m)."""
+    return glider.mass * glider.gravity * z
+
+
+def drag_power(u: np.ndarray, lift_coefficient: np.ndarray, glider: GliderParams) -> np.ndarray:
+    """Power lost to drag D u = rho S u^3 (C_D0 + K C_L^2) / 2 in W."""
+    k = 0.5 * glider.air_density * glider.wing_area
+    return k * u**3 * (glider.cd0 + glider.induced_drag_k * lift_coefficient**2)
+
+
+def ground_speed(u: np.ndarray, theta: np.ndarray, psi: np.ndarray, wx: np.ndarray, wy: np.ndarray) -> np.ndarray:
+    """Horizontal ground speed |(xdot, ydot)| in m/s: airspeed (u m/s, theta and psi rad) plus
+    the wind (wx, wy m/s, Earth frame)."""
+    u_h = u * np.cos(theta)
+    return np.hypot(u_h * np.cos(psi) + wx, u_h * np.sin(psi) + wy)
+
+
 def harvest_rate(kin: Kinematics, glider: GliderParams) -> np.ndarray:
     """Energy harvest from the wind, -m u cos(theta) (Wdot_x cos psi + Wdot_y sin psi), in W.
 

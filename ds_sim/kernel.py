@@ -14,9 +14,11 @@ theta and psi are carried from step to step by the angle-addition formulas (``_t
 instead of being recomputed (the carried values start each decision from numpy's exact ones,
 ``SoaringBatch.begin_decision``). tests/test_kernel.py bounds the difference.
 
-Episode end follows ``SoaringBatch``'s rules: after every step, success within the target
-radius, else crash below z_min, at or below u_min or beyond theta_limit (NaN counts as a
-crash). An episode that ended, or whose ``code`` was already non-zero, stays where it is.
+Episode end mirrors :func:`ds_sim.outcomes.classify_end` (tests/test_kernel.py checks that they
+agree): after every step, success within the target radius, else crash below z_min, at or
+below u_min, beyond theta_limit or with a non-finite state, with the reason of the first that
+holds of non-finite, altitude, airspeed, steep. An episode that ended, or whose ``code`` was
+already non-zero, stays where it is.
 """
 
 from __future__ import annotations
@@ -25,7 +27,7 @@ import numpy as np
 from numba import njit
 
 from ds_sim.dynamics import felt_rate_components, flight_path_rates, ground_velocity
-from ds_sim.outcomes import AIRSPEED, ALTITUDE, CRASH, RUNNING, STEEP, SUCCESS
+from ds_sim.outcomes import AIRSPEED, ALTITUDE, CRASH, NONFINITE, RUNNING, STEEP, SUCCESS
 from ds_sim.wind import logistic_profile
 
 _ground_velocity = njit(ground_velocity, inline="always", error_model="numpy")
@@ -55,7 +57,7 @@ def advance_logistic(
     state: np.ndarray,  # (6, B) [u, theta, psi, x, y, z], updated in place
     time: np.ndarray,  # (B,) s, updated in place
     code: np.ndarray,  # (B,) int8: RUNNING, SUCCESS or CRASH, updated in place
-    reason: np.ndarray,  # (B,) int8 crash reason (ALTITUDE, AIRSPEED, STEEP), updated in place
+    reason: np.ndarray,  # (B,) int8 crash reason (ds_sim.outcomes), updated in place
     trig: np.ndarray,  # (4, B) cos theta, sin theta, cos psi, sin psi of the state, updated in place
     lift_vertical: np.ndarray,  # (B,) 1/m, see ds_sim.dynamics.AeroControls
     lift_side: np.ndarray,
@@ -119,11 +121,14 @@ def advance_logistic(
             dy = target0[1, i] + target_velocity[1, i] * time[i] - state[4, i]
             u, theta, z = state[0, i], state[1, i], state[5, i]
             low, slow, steep = not z >= z_min, not u > u_min, not abs(theta) < theta_limit
+            nonfinite = False
+            for row in range(6):
+                nonfinite = nonfinite or not np.isfinite(state[row, i])
             if dx * dx + dy * dy <= radius2:
                 code[i] = SUCCESS
-            elif low or slow or steep:
+            elif low or slow or steep or nonfinite:
                 code[i] = CRASH
-                reason[i] = ALTITUDE if low else (AIRSPEED if slow else STEEP)
+                reason[i] = NONFINITE if nonfinite else (ALTITUDE if low else (AIRSPEED if slow else STEEP))
             if code[i] != RUNNING:
                 count = _freeze(i, state, trig, frozen, saved, count)
 

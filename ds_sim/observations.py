@@ -19,26 +19,9 @@ from dataclasses import dataclass
 import numpy as np
 
 from ds_sim.config import EnvConfig
+from ds_sim.features import FEATURE_UNITS, OBSERVATION_SETS
 from ds_sim.dynamics import Kinematics
 from ds_sim.wind import WindSample
-
-OBSERVATION_SETS: dict[str, tuple[str, ...]] = {
-    "E1": ("dx_e", "dy_e", "z", "u_x_e", "u_z", "w_x_e", "w_y_e", "sigma"),
-    "E2": ("dx_e", "dy_e", "z", "u_x_e", "u_z", "w_x_e", "w_y_e"),
-    "E3": ("dx_e", "dy_e", "z", "v_x_e", "v_y_e", "u_z", "w_x_e", "w_y_e", "sigma"),
-    "E4": ("dx_e", "dy_e", "z", "u_x_e", "u_z", "w", "sin_psi_w_e", "cos_psi_w_e", "sigma"),
-    "G1": ("dx_g", "dy_g", "z", "u_x_g", "u_y_g", "u_z", "w_x_g", "w_y_g", "sigma"),
-    "E0": ("dx_e", "dy_e", "z", "u_x_e", "u_z"),
-    "E0'": ("dx_e", "dy_e", "z", "w_x_e", "w_y_e"),
-}
-
-FEATURE_UNITS: dict[str, str] = {
-    "dx_e": "m", "dy_e": "m", "dx_g": "m", "dy_g": "m", "z": "m",
-    "u_x_e": "m/s", "u_z": "m/s", "u_x_g": "m/s", "u_y_g": "m/s",
-    "v_x_e": "m/s", "v_y_e": "m/s",
-    "w_x_e": "m/s", "w_y_e": "m/s", "w_x_g": "m/s", "w_y_g": "m/s", "w": "m/s",
-    "sin_psi_w_e": "1", "cos_psi_w_e": "1", "sigma": "1/s",
-}
 
 ALTITUDE_SCALE = 5.0  # m
 SHEAR_SCALE = 20.0 / (4.0 * 0.55)  # 1/s
@@ -141,7 +124,8 @@ def build_observation(
     """Scaled, clipped float32 observations of shape (B, spec.size).
 
     ``noise`` (B, size), if given, is added to the scaled observation before clipping (the paper's
-    o~ = o + xi with o normalised). ``kin`` may pass the state's :class:`Kinematics`.
+    o~ = o + xi with o normalised). Non-finite values never reach a policy: +-inf is clipped to
+    +-clip and NaN is set to 0. ``kin`` may pass the state's :class:`Kinematics`.
     """
     kin = Kinematics.of(state, wind) if kin is None else kin
     values = raw_features(state, kin, wind, target_x, target_y, spec.features)
@@ -150,5 +134,6 @@ def build_observation(
         np.divide(values[feature], scale, out=scaled[row])
     if noise is not None:
         scaled += noise.T
-    np.clip(scaled, -spec.clip, spec.clip, out=scaled)
+    np.clip(scaled, -spec.clip, spec.clip, out=scaled)  # infinities become +-clip
+    np.copyto(scaled, 0.0, where=np.isnan(scaled))  # and NaN (a state outside the model) becomes 0
     return scaled.T.astype(np.float32, order="C")

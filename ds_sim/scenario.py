@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, fields, replace
+from enum import IntEnum
 from typing import Any, Mapping
 
 import numpy as np
@@ -18,7 +19,31 @@ from ds_sim.config import EnvConfig, ScenarioRanges
 from ds_sim.dynamics import STATE_NAMES
 from ds_sim.wind import WindParams
 
-DRAWS_PER_RESET = 17
+
+
+class Draw(IntEnum):
+    """The slots of the uniform numbers every reset draws, in the order they are drawn."""
+
+    W_REF = 0
+    WEAK_WIND = 1  # < weak_wind_fraction: w_ref from the weak-wind range
+    DELTA = 2
+    Z0 = 3
+    PSI_W = 4
+    PSI_T = 5
+    PSI_T_EDGE = 6  # < psi_t_edge_fraction: psi_t from the ends of its range
+    START_RADIUS = 7
+    START_ANGLE = 8
+    U0 = 9
+    THETA0 = 10
+    PSI0 = 11
+    Z_INIT = 12
+    CL0 = 13
+    PHI0 = 14
+    TARGET_SPEED = 15
+    TARGET_HEADING = 16
+
+
+DRAWS_PER_RESET = len(Draw)
 
 RESET_OPTION_KEYS = (
     "psi_t_deg",
@@ -68,25 +93,26 @@ def sample_scenarios(config: EnvConfig, draws: np.ndarray, ranges: ScenarioRange
     r = ranges or config.scenario
     g = config.glider
     d = draws.T
-    w_ref = np.where(d[1] < r.weak_wind_fraction, _lerp(r.weak_wind_range, d[0]), _lerp(r.w_ref_range, d[0]))
-    delta = _lerp(r.delta_range, d[2])
-    z0 = delta * _lerp(r.z0_over_delta_range, d[3])
-    psi_w = np.radians(_lerp(r.psi_w_range_deg, d[4]))
-    psi_t = _psi_t(r, d[5], d[6])
-    radius = r.start_radius_over_lc * g.l_c * np.sqrt(d[7])
-    angle = 2.0 * math.pi * d[8]
+    weak = d[Draw.WEAK_WIND] < r.weak_wind_fraction
+    w_ref = np.where(weak, _lerp(r.weak_wind_range, d[Draw.W_REF]), _lerp(r.w_ref_range, d[Draw.W_REF]))
+    delta = _lerp(r.delta_range, d[Draw.DELTA])
+    z0 = delta * _lerp(r.z0_over_delta_range, d[Draw.Z0])
+    psi_w = np.radians(_lerp(r.psi_w_range_deg, d[Draw.PSI_W]))
+    psi_t = _psi_t(r, d[Draw.PSI_T], d[Draw.PSI_T_EDGE])
+    radius = r.start_radius_over_lc * g.l_c * np.sqrt(d[Draw.START_RADIUS])
+    angle = 2.0 * math.pi * d[Draw.START_ANGLE]
     state = np.empty((6, draws.shape[0]))
-    state[0] = np.maximum(g.v_c, w_ref) * _lerp(r.u0_factor_range, d[9])
-    state[1] = np.radians(_lerp(r.theta0_range_deg, d[10]))
-    state[2] = psi_w + np.radians(_lerp(r.psi0_offset_range_deg, d[11]))
+    state[0] = np.maximum(g.v_c, w_ref) * _lerp(r.u0_factor_range, d[Draw.U0])
+    state[1] = np.radians(_lerp(r.theta0_range_deg, d[Draw.THETA0]))
+    state[2] = psi_w + np.radians(_lerp(r.psi0_offset_range_deg, d[Draw.PSI0]))
     state[3] = radius * np.cos(angle)
     state[4] = radius * np.sin(angle)
-    state[5] = z0 + delta * _lerp(r.z_init_over_delta_range, d[12])
+    state[5] = z0 + delta * _lerp(r.z_init_over_delta_range, d[Draw.Z_INIT])
     bearing = psi_w + psi_t
     d_t = config.resolved_target_distance
     if config.moving_target is not None:
-        speed = _lerp(config.moving_target.speed_range, d[15])
-        heading = bearing + np.radians(_lerp(config.moving_target.heading_range_deg, d[16]))
+        speed = _lerp(config.moving_target.speed_range, d[Draw.TARGET_SPEED])
+        heading = bearing + np.radians(_lerp(config.moving_target.heading_range_deg, d[Draw.TARGET_HEADING]))
     else:
         speed, heading = np.zeros_like(bearing), bearing
     return Scenario(
@@ -97,10 +123,24 @@ def sample_scenarios(config: EnvConfig, draws: np.ndarray, ranges: ScenarioRange
         target_y=d_t * np.sin(bearing),
         target_vx=speed * np.cos(heading),
         target_vy=speed * np.sin(heading),
-        bank=np.radians(_lerp(r.phi0_range_deg, d[14])),
-        lift_coefficient=_lerp(r.cl0_range, d[13]),
-        oversampled=(d[1] < r.weak_wind_fraction) | (d[6] < r.psi_t_edge_fraction),
+        bank=np.radians(_lerp(r.phi0_range_deg, d[Draw.PHI0])),
+        lift_coefficient=_lerp(r.cl0_range, d[Draw.CL0]),
+        oversampled=weak | (d[Draw.PSI_T_EDGE] < r.psi_t_edge_fraction),
     )
+
+
+def draw_reset(rng: np.random.Generator) -> np.ndarray:
+    """The uniform numbers of one reset, shape (DRAWS_PER_RESET,), from the episode's generator."""
+    return rng.random(DRAWS_PER_RESET)
+
+
+def noise_generator(seed: int | None) -> np.random.Generator:
+    """The generator whose next normals are the observation noise of the first episode of
+    ``seed`` (the generator of the seed after its reset draws): what the env draws, for the ROS
+    observation builder to draw the same."""
+    rng = np.random.default_rng(seed)
+    draw_reset(rng)
+    return rng
 
 
 def _number(options: Mapping[str, Any], key: str) -> float:
@@ -188,7 +228,7 @@ def apply_options(config: EnvConfig, scenario: Scenario, draws: np.ndarray, opti
     out = sample_scenarios(cfg, draws, ScenarioRanges(**pinned))
     if "z0" in options:
         out.wind.z0[:] = options["z0"]
-        out.state[5] = options["z0"] + out.wind.delta * _lerp(r.z_init_over_delta_range, draws[:, 12])
+        out.state[5] = options["z0"] + out.wind.delta * _lerp(r.z_init_over_delta_range, draws[:, Draw.Z_INIT])
     for key, value in options.get("state", {}).items():
         out.state[STATE_NAMES.index(key)] = value
     if "target" in options:

@@ -39,7 +39,6 @@ from ds_msgs_py.topics import (
     CORE_ROLES,
     POLICY,
     SIM_STATUS_NAME,
-    ActionMap,
     MessageError,
     Status,
     StateSample,
@@ -53,6 +52,7 @@ from ds_msgs_py.topics import (
     unpack_action,
     unpack_mission,
 )
+from ds_sim.actions import ActionMap
 from ds_sim.batch import SoaringBatch
 from ds_sim.config import EnvConfig
 
@@ -132,7 +132,7 @@ class SimulatorNode(StackNode):
         self.k = g.steps_per_decision
         self.action_map = ActionMap.from_glider(g)
         self.fallback = np.array([0.0, g.cl_best_glide])  # (phi rad, C_L)
-        self.held = np.array([batch.bank[0], batch.lift_coefficient[0]])
+        self.held = np.array([batch.episodes.bank[0], batch.episodes.lift_coefficient[0]])
         self.last_fresh = 0.0  # s: decision time answered by the newest valid action
         self.get_logger().info(
             f"mission {mission.episode} (seed {mission.seed}): {self.cfg.mode}"
@@ -151,7 +151,7 @@ class SimulatorNode(StackNode):
                 self._abort(f"could not start within {self.cfg.start_timeout:g} s ({what})")
         elif self.phase == FLYING and self._waiting_for_answer() and now - self._asked_at > self.cfg.answer_timeout:
             self._abort(f"policy silent: no valid action for decision {self.decisions} "
-                        f"(t = {self.batch.time[0]:.3f} s) within {self.cfg.answer_timeout:g} s wall clock")
+                        f"(t = {self.batch.episodes.time[0]:.3f} s) within {self.cfg.answer_timeout:g} s wall clock")
 
     def _policy_matched(self) -> bool:
         return POLICY not in self.cfg.roles or self.action_sub.get_publisher_count() > 0
@@ -170,7 +170,7 @@ class SimulatorNode(StackNode):
     # ------------------------------------------------------------------ actions
     def _ask(self) -> None:
         """The state that starts a decision just went out: wait for the action stamped with it."""
-        self._asked_stamp = stamp_ns(to_stamp(float(self.batch.time[0])))
+        self._asked_stamp = stamp_ns(to_stamp(float(self.batch.episodes.time[0])))
         self._asked_at = time.monotonic()
 
     def _on_action(self, msg) -> None:
@@ -195,7 +195,7 @@ class SimulatorNode(StackNode):
     def _controls(self) -> np.ndarray:
         """(phi rad, C_L) for the decision that starts now: the policy's timely answer, else the
         held command, else (after ``failsafe_timeout``) the fallback law."""
-        now = float(self.batch.time[0])
+        now = float(self.batch.episodes.time[0])
         timely = self._answer is not None and self._answer[0] == self._asked_stamp
         if self._answer is not None:  # the newest valid command is the one held
             self.held, self.last_fresh = self._answer[1], self._answer[0] * 1e-9
@@ -259,10 +259,10 @@ class SimulatorNode(StackNode):
             self._finish()
 
     def _publish_step(self) -> None:
-        b = self.batch
+        b = self.batch.episodes
         t = float(b.time[0])
         sample = StateSample(b.state[:, 0], float(b.bank[0]), float(b.lift_coefficient[0]), t, self.step)
-        w = b.wind
+        w = self.batch.wind
         for name, pack in (("/clock", lambda: pack_clock(t)), ("/ds/state", lambda: pack_odometry(sample)),
                            ("/ds/wind", lambda: pack_vector(t, w.wx[0], w.wy[0])),
                            ("/ds/wind_gradient", lambda: pack_vector(t, w.dz_x[0], w.dz_y[0])),
@@ -301,7 +301,7 @@ class SimulatorNode(StackNode):
                   "decisions": self.decisions, "steps": self.step, "deadline_misses": self.deadline_misses,
                   "rejected_actions": self.rejected, "failsafe_engagements": self.failsafe_engagements,
                   "reason": self.reason, "outcome": self.outcome, "time": 0.0 if self.batch is None else
-                  float(self.batch.time[0]), **{k: f"{v:.4f}" for k, v in self.answer_latency().items()}}
+                  float(self.batch.episodes.time[0]), **{k: f"{v:.4f}" for k, v in self.answer_latency().items()}}
         message = self.reason or f"{self.phase}, autopilot: {self.autopilot}"
         self.pubs["/ds/sim_status"].publish(pack_status(Status(level, SIM_STATUS_NAME, message, values)))
 

@@ -83,6 +83,21 @@ class DynamicSoaringVectorEnv(VectorEnv):
         self._started = True
         return self.batch.observe(), self.batch.describe()
 
+    def state_dict(self) -> dict[str, Any]:
+        """Everything needed to continue exactly where the env stands (between steps): the
+        batch's episode arrays, generators and scenario ranges, as plain data."""
+        if not self._started:
+            raise RuntimeError("call reset() before state_dict(): there is nothing to save yet")
+        return {"num_envs": self.num_envs, "config": self.config.to_dict(), "batch": self.batch.state_dict()}
+
+    def load_state_dict(self, state: dict[str, Any]) -> None:
+        """Continue from :meth:`state_dict`; the env must be built with the same config and size
+        (the next ``step`` then gives exactly what it would have given)."""
+        if state["num_envs"] != self.num_envs or state["config"] != self.config.to_dict():
+            raise ValueError("the saved env state belongs to an env of another config or size")
+        self.batch.load_state_dict(state["batch"])
+        self._started = True
+
     def step(self, actions: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, dict[str, Any]]:
         if not self._started:
             raise RuntimeError("call reset() before step()")

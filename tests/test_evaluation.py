@@ -10,12 +10,13 @@ import pytest
 import torch
 from scipy.stats import binomtest
 
-from ds_mission.baseline import SteerToTarget, baseline_policy
-from ds_mission.evaluate import main
-from ds_mission.evaluation import (Episodes, PolicyHandle, evaluate, evaluation_config, outcome_maps,
+from ds_policy.baseline import SteerToTarget, baseline_policy
+from ds_mission.analysis.evaluate import main
+from ds_sim.rollout import evaluate
+from ds_mission.analysis.evaluation import (Episodes, PolicyHandle, evaluation_config, outcome_maps,
                                    outcome_summary, outcomes_by_bin, resolve_policy)
-from ds_mission.parallel import Cell, run_cells
-from ds_mission.statistics import bin_index, binned_mean_2d, binned_rates, mean_std, wilson_interval
+from ds_mission.analysis.parallel import Cell, run_cells
+from ds_mission.analysis.statistics import bin_index, binned_mean_2d, binned_rates, mean_std, wilson_interval
 from ds_policy import export_policy
 from ds_sim.config import make_config
 from ds_sim.observations import observation_spec
@@ -127,7 +128,7 @@ def _export(path, scales=None):
 def test_policy_file_matches_callable_and_scaling_is_checked(tmp_path):
     handle = resolve_policy(str(_export(tmp_path / "steer.pt")))
     config = evaluation_config(handle)
-    a = evaluate(handle, config, 8, seed=1)
+    a = evaluate(handle.act, config, 8, seed=1)
     b = evaluate(STEER, config, 8, seed=1)
     assert _same(a.episodes, b.episodes)
     bad = resolve_policy(str(_export(tmp_path / "bad.pt", scales=[1.0] * 8)))

@@ -10,17 +10,18 @@ import numpy as np
 import pytest
 import torch
 
-from ds_mission import figures
-from ds_mission.baseline import baseline_policy
-from ds_mission.config import ControlSettings, EvaluationSettings, GeneralizationSettings, MapSettings, PhaseSettings
-from ds_mission.control_law import control_maps, control_samples
-from ds_mission.evaluation import evaluate, outcome_maps, outcomes_by_bin, resolve_policy
-from ds_mission.generalization import (envelope, envelope_samples, eta_epsilon_density, eta_epsilon_samples,
+from ds_mission.analysis import figures
+from ds_policy.baseline import baseline_policy
+from ds_mission.analysis.config import ControlSettings, EvaluationSettings, GeneralizationSettings, MapSettings, PhaseSettings
+from ds_mission.analysis.control_law import control_maps, control_samples
+from ds_mission.analysis.evaluation import outcome_maps, outcomes_by_bin, resolve_policy
+from ds_sim.rollout import evaluate
+from ds_mission.analysis.generalization import (envelope, envelope_samples, eta_epsilon_density, eta_epsilon_samples,
                                        keyed_grid, psi_t_grid, rate_curve)
-from ds_mission.parallel import Cell, run_cells
-from ds_mission.phases import example_flight, phase_maps, phase_table
-from ds_mission.report import write_report
-from ds_mission.suites import SUITE_FUNCTIONS, SuiteRun
+from ds_mission.analysis.parallel import Cell, run_cells
+from ds_mission.analysis.phases import example_flight, phase_maps, phase_table
+from ds_mission.analysis.report import write_report
+from ds_mission.analysis.suites import SUITE_FUNCTIONS, SuiteRun
 from ds_sim.config import WindModulation, make_config
 
 torch.set_num_threads(1)

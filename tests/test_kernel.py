@@ -26,8 +26,8 @@ def test_compiled_and_numpy_paths_fly_the_same_episodes():
     outcomes = {"compiled": [], "numpy": []}
     for _ in range(40):
         got, want = compiled.step(actions), reference.step(actions)
-        np.testing.assert_allclose(compiled.state, reference.state, rtol=1e-10, atol=1e-9)
-        np.testing.assert_allclose(compiled.time, reference.time, rtol=0, atol=1e-12)
+        np.testing.assert_allclose(compiled.episodes.state, reference.episodes.state, rtol=1e-10, atol=1e-9)
+        np.testing.assert_allclose(compiled.episodes.time, reference.episodes.time, rtol=0, atol=1e-12)
         np.testing.assert_array_equal(got["info"]["outcome"], want["info"]["outcome"])
         np.testing.assert_array_equal(got["info"]["crash_reason"], want["info"]["crash_reason"])
         np.testing.assert_allclose(got["reward"], want["reward"], rtol=1e-9, atol=1e-9)
@@ -48,8 +48,8 @@ def test_one_physics_step_at_a_time_equals_a_whole_decision():
         for _ in range(stepped.glider.steps_per_decision):
             stepped.physics_step()
         stepped.finish_decision()
-        np.testing.assert_array_equal(whole.state, stepped.state)
-        np.testing.assert_array_equal(whole.time, stepped.time)
+        np.testing.assert_array_equal(whole.episodes.state, stepped.episodes.state)
+        np.testing.assert_array_equal(whole.episodes.time, stepped.episodes.time)
 
 
 def test_physics_step_reports_the_episodes_that_ended_there():

@@ -5,9 +5,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from ds_mission.config import MapSettings, PhaseSettings
-from ds_mission.evaluation import POINT_FIELDS, Episodes, Evaluation, Trajectories
-from ds_mission.phases import phase_maps, phase_summary, phase_table, split_flight, transition_index
+from ds_mission.analysis.config import MapSettings, PhaseSettings
+from ds_sim.rollout import POINT_FIELDS, Episodes, Evaluation, Trajectories
+from ds_mission.analysis.phases import phase_maps, phase_summary, phase_table, split_flight, transition_index
 from ds_sim.config import GliderParams, make_config
 
 G = GliderParams()

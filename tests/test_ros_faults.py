@@ -16,8 +16,8 @@ import torch
 
 from ds_mission.bag import is_finalized
 from ds_mission.stack import StackConfig
-from ds_mission.stand_in_policy import StandInActor, export_stand_in
-from ds_msgs_py.topics import ActionMap
+from ds_policy.stand_in import StandInActor, export_stand_in
+from ds_sim.actions import ActionMap
 from ds_policy.policy_file import export_policy, load_policy, read_metadata
 from ds_sim.config import make_config
 from ros_helpers import REPO, StackDriver, bag_flight, clean_dds_shm, run_script

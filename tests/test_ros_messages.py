@@ -15,9 +15,10 @@ import ds_msgs_py  # noqa: F401
 from ds_mission.judge import MissionJudge
 from ds_msgs_py import topics as t
 from ds_msgs_py.node_tools import config_arguments
+from ds_sim.actions import ActionMap
 from ds_policy.config import TrainConfig
 from ds_policy.policy_file import PolicyFileError
-from ds_policy.policy_node import load_any
+from ds_policy.checkpoints import load_any
 from ds_policy.ppo import PPOAgent
 from ds_sim.batch import SoaringBatch
 from ds_sim.config import make_config
@@ -70,7 +71,7 @@ def test_stamps_are_nanosecond_exact():
 
 def test_physical_controls_reproduce_the_action_map_bit_for_bit():
     glider = make_config().glider
-    amap = t.ActionMap.from_glider(glider)
+    amap = ActionMap.from_glider(glider)
     batch = SoaringBatch(make_config(), 1)
     direct = SoaringBatch(make_config(), 1)
     rng = np.random.default_rng(0)
@@ -78,13 +79,14 @@ def test_physical_controls_reproduce_the_action_map_bit_for_bit():
         phi, cl = amap.to_controls(a)
         batch.set_physical_controls(np.array([phi]), np.array([cl]))
         direct.set_controls(a.astype(np.float64)[None])
-        assert batch.bank[0] == direct.bank[0] == phi and batch.lift_coefficient[0] == direct.lift_coefficient[0] == cl
+        assert batch.episodes.bank[0] == direct.episodes.bank[0] == phi
+        assert batch.episodes.lift_coefficient[0] == direct.episodes.lift_coefficient[0] == cl
     with pytest.raises(ValueError, match="non-finite controls"):
         batch.set_physical_controls(np.array([math.nan]), np.array([0.5]))
 
 
 def test_action_unpack_refuses_nan_and_out_of_limits():
-    amap = t.ActionMap.from_glider(make_config().glider)
+    amap = ActionMap.from_glider(make_config().glider)
     with pytest.raises(t.MessageError, match="finite"):
         t.unpack_action(t.pack_action(t.to_stamp(1.0), math.nan, 0.5), amap)
     with pytest.raises(t.MessageError, match="bank limit"):
@@ -150,7 +152,7 @@ def test_judge_agrees_with_the_env_step_by_step(seed, options):
         for _ in range(config.glider.steps_per_decision):
             batch.physics_step()
             step += 1
-            s = t.StateSample(batch.state[:, 0].copy(), 0.0, 0.0, float(batch.time[0]), step)
+            s = t.StateSample(batch.episodes.state[:, 0].copy(), 0.0, 0.0, float(batch.episodes.time[0]), step)
             verdict = verdict or judge.judge(s)
         result = batch.finish_decision()
         if result["terminated"][0] or result["truncated"][0]:

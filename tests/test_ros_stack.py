@@ -15,7 +15,7 @@ from mcap.reader import make_reader
 from rosbags.rosbag2 import Reader
 
 from ds_mission.bag import is_finalized, read_bag
-from ds_mission.stand_in_policy import export_stand_in
+from ds_policy.stand_in import export_stand_in
 from ds_msgs_py.topics import TOPICS
 from ros_helpers import REPO, SHIPPED, bag_flight, env_flight, fresh_domain, run_script
 

@@ -127,7 +127,7 @@ def test_resume_continues_exactly(tmp_path, algorithm):
 def test_tiny_ppo_run_learns_to_stay_airborne(tmp_path):
     """On an easy pinned task (strong wind, crosswind target), a few seconds of PPO must beat the
     untrained network's flight time by a clear margin."""
-    from ds_mission.evaluation import evaluate
+    from ds_sim.rollout import evaluate
     from ds_sim.config import make_config
 
     assert _run(tmp_path, "tiny", "total_steps=61440", "env.weak_wind_fraction=0", "env.psi_t_edge_fraction=0",
@@ -152,7 +152,7 @@ def test_export_round_trip_equals_eager_model(tmp_path):
     assert meta["observation"]["features"][0] == "dx_e" and len(meta["observation"]["scales"]) == 8
     assert meta["training"]["steps"] >= 4096 and "git_commit" in meta and meta["env_config"]["z_min"] == 0.5
     from ds_policy.networks import DeterministicPolicy, GaussianActor
-    from ds_policy.train import load_checkpoint
+    from ds_policy.run import load_checkpoint
 
     ckpt = load_checkpoint(tmp_path / "tiny" / "last.ckpt")
     cfg = PROFILES["tiny"]

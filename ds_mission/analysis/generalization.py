@@ -30,13 +30,14 @@ from typing import Any
 
 import numpy as np
 
-from ds_mission.config import GeneralizationSettings, MapSettings
-from ds_mission.evaluation import Evaluation
-from ds_mission.parallel import Cell, CellResult
-from ds_mission.statistics import binned_rates, wilson_interval
+from ds_mission.analysis.config import GeneralizationSettings, MapSettings
+from ds_sim.rollout import Evaluation
+from ds_mission.analysis.parallel import Cell, CellResult
+from ds_mission.analysis.statistics import binned_rates, wilson_interval
 from ds_sim.config import EnvConfig, MovingTarget, WindModulation, make_config
+from ds_sim.dynamics import drag_power, ground_speed
+from ds_sim.outcomes import OUTCOME_NAMES
 
-OUTCOME_NAMES = ("success", "crash", "timeout")
 
 
 def wind_cells(base: EnvConfig, g: GeneralizationSettings, seed: int) -> dict[str, list[Cell]]:
@@ -95,8 +96,7 @@ def _successful(evaluation: Evaluation):
 
 
 def _ground_speed(f: dict[str, np.ndarray]) -> np.ndarray:
-    u_h = f["u"] * np.cos(f["theta"])
-    return np.hypot(u_h * np.cos(f["psi"]) + f["wind_x"], u_h * np.sin(f["psi"]) + f["wind_y"])
+    return ground_speed(f["u"], f["theta"], f["psi"], f["wind_x"], f["wind_y"])
 
 
 def envelope_samples(evaluation: Evaluation) -> dict[str, np.ndarray]:
@@ -116,18 +116,17 @@ def eta_epsilon_samples(evaluation: Evaluation, window_over_tc: float = 6.0) -> 
     (a last partial window is dropped); definitions in the module docstring."""
     g = evaluation.config.glider
     window = window_over_tc * g.t_c
-    k = 0.5 * g.air_density * g.wing_area
     eta, eps, owner = [np.zeros(0)], [np.zeros(0)], [np.zeros(0, dtype=np.int64)]
     for i, f in _successful(evaluation):
         held = np.isfinite(f["lift_coefficient"])
-        drag_power = k * f["u"] ** 3 * (g.cd0 + g.induced_drag_k * f["lift_coefficient"] ** 2)
+        drag = drag_power(f["u"], f["lift_coefficient"], g)
         label = np.floor(f["time"] / window).astype(np.int64)
         full = label[held] < np.floor(f["time"][-1] / window)
         lab = label[held][full]
         if lab.size == 0:
             continue
         sums = {name: np.bincount(lab, weights=values[held][full])
-                for name, values in (("harvest", f["harvest_rate"]), ("drag", drag_power),
+                for name, values in (("harvest", f["harvest_rate"]), ("drag", drag),
                                      ("v_net", f["v_net"]), ("speed", _ground_speed(f)))}
         present = np.bincount(lab) > 0
         eta.append((sums["harvest"] / sums["drag"])[present])

@@ -23,10 +23,11 @@ from typing import Any
 import numpy as np
 from scipy.stats import ks_2samp
 
-from ds_mission.config import MapSettings, PhaseSettings
-from ds_mission.evaluation import Evaluation
-from ds_mission.statistics import Map2D, binned_mean_2d, rate_summary
+from ds_mission.analysis.config import MapSettings, PhaseSettings
+from ds_sim.rollout import Evaluation
+from ds_mission.analysis.statistics import Map2D, binned_mean_2d, rate_summary
 from ds_sim.config import GliderParams
+from ds_sim.dynamics import kinetic_energy, potential_energy
 
 PHASE_FIELDS = ("t_star", "u_star", "z_star_rel", "ks_p", "significant",
                 "de_ds", "dek_ds", "dep_ds", "vnet_ds", "de_tg", "dek_tg", "dep_tg", "vnet_tg")
@@ -58,8 +59,7 @@ def split_flight(flight: dict[str, np.ndarray], z0: float, delta: float, glider:
     out["significant"] = 0.0
     if k is None:
         return out
-    e_k = 0.5 * glider.mass * u**2
-    e_p = glider.mass * glider.gravity * z
+    e_k, e_p = kinetic_energy(u, glider), potential_energy(z, glider)
     v_net = np.asarray(flight["v_net"], dtype=float)
     ds, tg = slice(0, k), slice(k, None)
     p = float(ks_2samp(z[ds], z[tg]).pvalue) if k >= 2 and t.size - k >= 2 else 1.0

@@ -20,8 +20,10 @@ from typing import Any, Callable
 
 import numpy as np
 
-from ds_mission.evaluation import Episodes, Evaluation, PolicySpec, Progress, resolve_policy, run_batch
+from ds_mission.analysis.evaluation import PolicySpec, resolve_policy
+from ds_sim.rollout import Episodes, Evaluation, Progress, run_batch
 from ds_sim.config import EnvConfig
+from ds_sim.outcomes import OUTCOME_NAMES
 
 Reducer = Callable[[Evaluation], dict[str, np.ndarray]]
 
@@ -81,7 +83,7 @@ def _chunks(cells: list[Cell], batch_size: int) -> list[tuple[int, int, int]]:
 
 def _describe(result: CellResult) -> str:
     ep = result.episodes
-    rates = " ".join(f"{name} {100 * ep.is_(name).mean():.1f}%" for name in ("success", "crash", "timeout"))
+    rates = " ".join(f"{name} {100 * ep.is_(name).mean():.1f}%" for name in OUTCOME_NAMES)
     return f"{result.cell.label}: {rates} ({len(ep)} episodes, {result.wall_time:.1f} s)"
 
 

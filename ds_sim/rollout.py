@@ -1,4 +1,4 @@
-"""Monte Carlo evaluation of a deterministic policy on the batched simulator.
+"""Flying a policy over batched episodes: the environment's own Monte Carlo service.
 
 Protocol: a batch of B episodes, slot i seeded with ``seed + i``, each flown once to its end
 (success, crash or timeout) with autoreset off; the policy is queried only for the episodes
@@ -6,6 +6,11 @@ still flying (batched inference), finished slots are parked on a fresh mission a
 Episode i of an evaluation with seed s is therefore fixed by (s + i, policy, config) and by
 the batch it was simulated in; ``batch_size`` fixes the chunking, so a run is reproducible for
 its seed whatever the number of workers.
+
+A policy is a callable ``policy(obs) -> actions``: observations (k, n) float32 of the episodes
+still flying to actions (k, 2) in [-1, 1]. A *privileged* controller (attribute
+``privileged = True``, e.g. a planner that knows the wind model) is called as
+``policy(obs, flight)`` with a :class:`FlightView` of the same episodes.
 
 Recorded trajectories hold one row per decision point k = 0 .. N (the start, then the state
 after each decision): time (s), state (u m/s, theta rad, psi rad, x y z m, Earth frame), wind
@@ -18,76 +23,48 @@ from __future__ import annotations
 
 import time
 from dataclasses import dataclass, fields
-from pathlib import Path
-from typing import Any, Callable, Union
+from typing import Any, Callable
 
 import numpy as np
 
-from ds_mission.statistics import BinnedRates, Map2D, binned_mean_2d, binned_rates, rate_summary
 from ds_sim.batch import SoaringBatch
-from ds_sim.config import EnvConfig, make_config
-from ds_sim.observations import observation_spec
+from ds_sim.config import EnvConfig
+from ds_sim.wind import WindParams
 
-Policy = Callable[[np.ndarray], np.ndarray]
-PolicySpec = Union[str, Path, Policy]
+Policy = Callable[..., np.ndarray]
 Progress = Callable[[str], None]
-OUTCOMES = ("success", "crash", "timeout")
 POINT_FIELDS = ("time", "u", "theta", "psi", "x", "y", "z", "wind_x", "wind_y", "shear", "target_x",
                 "target_y", "v_net", "distance", "harvest_rate", "bank", "lift_coefficient")
 
 
-@dataclass
-class PolicyHandle:
-    """A policy ready to fly: ``act`` maps observations (B, n) to actions (B, 2) in [-1, 1];
-    ``metadata`` is the policy file's (None for a plain callable); ``spec`` is what workers
-    load it from (a path, or the callable itself)."""
+@dataclass(frozen=True)
+class FlightView:
+    """What a privileged controller sees of the episodes it is asked about, arrays over them:
+    ``state`` (6, k) [u, theta, psi, x, y, z] (SI, radians, Earth frame), ``time`` (k,) s,
+    ``target`` and ``target_velocity`` (2, k) m and m/s (Earth frame), ``wind_params`` (the
+    episodes' wind parameters) and the ``config`` flown."""
 
-    name: str
-    act: Policy
-    metadata: dict[str, Any] | None
-    spec: PolicySpec
+    state: np.ndarray
+    time: np.ndarray
+    target: np.ndarray
+    target_velocity: np.ndarray
+    wind_params: WindParams
+    config: EnvConfig
 
-    @property
-    def observation_set(self) -> str:
-        return "E1" if self.metadata is None else str(self.metadata["observation_set"])
-
-
-_LOADED: dict[str, PolicyHandle] = {}
-
-
-def resolve_policy(spec: PolicySpec, torch_threads: int = 1) -> PolicyHandle:
-    """Load a policy file (path or shipped name such as ``"default"``), cached per process, or
-    wrap a plain callable (taken as an E1 policy)."""
-    if isinstance(spec, PolicyHandle):
-        return spec
-    if callable(spec):
-        return PolicyHandle(getattr(spec, "__name__", type(spec).__name__), spec, None, spec)
-    import torch
-
-    from ds_policy.policy_file import load_policy, resolve_policy_path
-
-    torch.set_num_threads(torch_threads)
-    key = str(resolve_policy_path(spec))
-    if key not in _LOADED:
-        policy = load_policy(spec)
-        _LOADED[key] = PolicyHandle(Path(key).stem, policy, policy.metadata, key)
-    return _LOADED[key]
+    @classmethod
+    def of(cls, batch: SoaringBatch, index: np.ndarray) -> "FlightView":
+        tx, ty = batch.target()
+        ep = batch.episodes
+        return cls(ep.state[:, index].copy(), ep.time[index].copy(), np.stack([tx[index], ty[index]]),
+                   ep.target_velocity[:, index].copy(), ep.wind_params.take(index), batch.config)
 
 
-def evaluation_config(policy: PolicyHandle, base: EnvConfig | None = None, **overrides: Any) -> EnvConfig:
-    """The paper's test distribution (or ``base``) with the policy's observation set and
-    ``overrides``; refuses a policy whose stored observation scaling differs from the
-    environment's (it would see wrongly scaled inputs)."""
-    config = make_config(base, observation_set=policy.observation_set, **overrides)
-    if policy.metadata is not None:
-        stored = policy.metadata["observation"]
-        spec = observation_spec(config)
-        if list(stored["features"]) != list(spec.features) or not np.allclose(stored["scales"], spec.scales):
-            raise ValueError(
-                f"policy {policy.name} expects features {stored['features']} scaled by {stored['scales']}, "
-                f"the environment gives {list(spec.features)} scaled by {list(spec.scales)}"
-            )
-    return config
+def query(policy: Policy, batch: SoaringBatch, index: np.ndarray) -> np.ndarray:
+    """The policy's actions (k, 2) for the episodes ``index`` of ``batch``."""
+    obs = batch.observe(index)
+    if getattr(policy, "privileged", False):
+        return policy(obs, FlightView.of(batch, index))
+    return policy(obs)
 
 
 @dataclass
@@ -210,14 +187,14 @@ def run_batch(
     info = batch.describe()
     wp = info["wind_params"]
     bearing = wp["psi_w"] + info["psi_t"]
-    vx, vy = batch.target_velocity
+    vx, vy = batch.episodes.target_velocity
     heading = np.degrees(np.arctan2(vy, vx) - bearing)
     episodes = Episodes(
         seed=np.asarray(seeds, dtype=np.int64),
         psi_t_deg=np.degrees(info["psi_t"]),
         w_ref=wp["w_ref"].copy(), delta=wp["delta"].copy(), z0=wp["z0"].copy(),
         psi_w_deg=np.degrees(wp["psi_w"]),
-        target_distance=np.hypot(*batch.target0),
+        target_distance=np.hypot(*batch.episodes.target0),
         target_speed=np.hypot(vx, vy),
         target_heading_deg=np.where(np.hypot(vx, vy) > 0, (heading + 180.0) % 360.0 - 180.0, 0.0),
         outcome=np.full(n, "", dtype="<U7"),
@@ -233,12 +210,12 @@ def run_batch(
     while active.any():
         index = np.flatnonzero(active)
         actions = np.zeros((n, 2))
-        actions[index] = policy(batch.observe(index))
+        actions[index] = query(policy, batch, index)
         result = batch.step(actions)
         if record:
             point = _points(info, index)
-            point["bank"] = batch.bank[index].astype(np.float32)
-            point["lift_coefficient"] = batch.lift_coefficient[index].astype(np.float32)
+            point["bank"] = batch.episodes.bank[index].astype(np.float32)
+            point["lift_coefficient"] = batch.episodes.lift_coefficient[index].astype(np.float32)
             rows.append((index, point))
         info = result["info"]
         ended = result["terminated"] | result["truncated"]
@@ -273,7 +250,7 @@ def _stack(rows: list[tuple[np.ndarray, dict[str, np.ndarray]]], n: int) -> Traj
 
 
 def evaluate(
-    policy: PolicySpec,
+    policy: Policy,
     config: EnvConfig,
     episodes: int,
     seed: int = 0,
@@ -284,39 +261,10 @@ def evaluate(
 ) -> Evaluation:
     """``episodes`` episodes with seeds ``seed .. seed + episodes - 1`` in chunks of
     ``batch_size`` (sequentially, in this process)."""
-    act = resolve_policy(policy).act
     parts = []
     for lo in range(0, episodes, batch_size):
         hi = min(lo + batch_size, episodes)
-        parts.append(run_batch(act, config, list(range(seed + lo, seed + hi)), reset_options, record, progress))
+        parts.append(run_batch(policy, config, list(range(seed + lo, seed + hi)), reset_options, record, progress))
         if progress is not None and episodes > batch_size:
             progress(f"  {hi}/{episodes} episodes")
     return Evaluation.concat(parts)
-
-
-def outcome_summary(episodes: Episodes) -> dict[str, Any]:
-    """Counts, rates and Wilson 95 % intervals of success, crash and timeout, crash reasons,
-    and the mean flight time of successes (s)."""
-    out: dict[str, Any] = {name: rate_summary(episodes.is_(name)) for name in OUTCOMES}
-    crashed = episodes.crash_reason[episodes.is_("crash")]
-    reasons, counts = np.unique(crashed, return_counts=True)
-    out["crash_reasons"] = {str(r): int(c) for r, c in zip(reasons, counts)}
-    success = episodes.is_("success")
-    out["mean_success_time_s"] = float(episodes.duration[success].mean()) if success.any() else float("nan")
-    out["episodes"] = len(episodes)
-    return out
-
-
-def outcomes_by_bin(episodes: Episodes, key: str, edges: tuple[float, ...]) -> dict[str, BinnedRates]:
-    """Success, crash and timeout rates with Wilson intervals in bins of ``key`` (a field of
-    :class:`Episodes`, e.g. ``"psi_t_deg"`` or ``"w_ref"``)."""
-    values = getattr(episodes, key)
-    return {name: binned_rates(values, episodes.is_(name), edges) for name in OUTCOMES}
-
-
-def outcome_maps(
-    episodes: Episodes, x: str, y: str, x_edges: tuple[float, ...], y_edges: tuple[float, ...], min_count: int = 1
-) -> dict[str, Map2D]:
-    """Success, crash and timeout rate maps over two fields of :class:`Episodes`."""
-    return {name: binned_mean_2d(getattr(episodes, x), getattr(episodes, y), episodes.is_(name), x_edges,
-                                 y_edges, min_count, (x, y)) for name in OUTCOMES}

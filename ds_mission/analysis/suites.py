@@ -1,6 +1,6 @@
 """The evaluation suites: each runs its cells, writes its figures and returns its numbers.
 
-Suites (``SUITES`` in :mod:`ds_mission.config`):
+Suites (``SUITES`` in :mod:`ds_mission.analysis.config`):
 
 - ``test``: the paper's Test SR protocol, ``test_episodes`` over the full test distribution
   per policy (mean +- std over several policies/checkpoints), outcomes by psi_t and w_ref bins.
@@ -8,7 +8,7 @@ Suites (``SUITES`` in :mod:`ds_mission.config`):
 - ``phases``: t*, SiR and the phase budgets, their maps (Fig. 2 E-P, Fig. S2), and one flight's
   time series (Fig. 2 A-D).
 - ``control``: the control-law heatmaps at a fixed condition, per phase (Fig. 3, Fig. S3-1).
-- ``generalization``: the out-of-distribution sweeps of :mod:`ds_mission.generalization`.
+- ``generalization``: the out-of-distribution sweeps of :mod:`ds_mission.analysis.generalization`.
 
 Every number returned is JSON-ready; figure file names are listed under ``"figures"``.
 """
@@ -22,17 +22,18 @@ from typing import Any, Callable
 
 import numpy as np
 
-from ds_mission import figures
-from ds_mission.config import EvaluationSettings
-from ds_mission.control_law import control_maps, control_samples
-from ds_mission.evaluation import (PolicyHandle, Progress, evaluation_config, outcome_maps, outcome_summary,
-                                   outcomes_by_bin)
-from ds_mission.generalization import (all_cells, envelope, eta_epsilon_density, keyed_grid, psi_t_grid,
-                                       rate_curve)
-from ds_mission.parallel import Cell, CellResult, run_cells
-from ds_mission.phases import example_flight, phase_maps, phase_summary, phase_table
-from ds_mission.statistics import mean_std
+from ds_mission.analysis import figures
+from ds_mission.analysis.config import EvaluationSettings
+from ds_mission.analysis.control_law import control_maps, control_samples
+from ds_mission.analysis.evaluation import (PolicyHandle, evaluation_config, outcome_maps, outcome_summary,
+                                            outcomes_by_bin)
+from ds_mission.analysis.generalization import (all_cells, envelope, eta_epsilon_density, keyed_grid, psi_t_grid,
+                                                rate_curve)
+from ds_mission.analysis.parallel import Cell, CellResult, run_cells
+from ds_mission.analysis.phases import example_flight, phase_maps, phase_summary, phase_table
+from ds_mission.analysis.statistics import mean_std
 from ds_sim.config import EnvConfig
+from ds_sim.rollout import Progress
 
 
 @dataclass

@@ -22,10 +22,10 @@ from typing import Any
 
 import numpy as np
 
-from ds_mission.config import ControlSettings, PhaseSettings
-from ds_mission.evaluation import Evaluation
-from ds_mission.phases import transition_index
-from ds_mission.statistics import binned_mean_2d
+from ds_mission.analysis.config import ControlSettings, PhaseSettings
+from ds_sim.rollout import Evaluation
+from ds_mission.analysis.phases import transition_index
+from ds_mission.analysis.statistics import binned_mean_2d
 from ds_sim.config import GliderParams
 from ds_sim.dynamics import Kinematics
 from ds_sim.observations import raw_features

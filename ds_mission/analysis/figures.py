@@ -1,7 +1,7 @@
 """Figures of the evaluation suites (matplotlib, Agg backend, PNG).
 
-Every function takes analysis results (the objects of :mod:`ds_mission.evaluation`,
-:mod:`ds_mission.phases`, :mod:`ds_mission.control_law`, :mod:`ds_mission.generalization`),
+Every function takes analysis results (the objects of :mod:`ds_mission.analysis.evaluation`,
+:mod:`ds_mission.analysis.phases`, :mod:`ds_mission.analysis.control_law`, :mod:`ds_mission.analysis.generalization`),
 writes one PNG to ``path`` and returns the path. Blank map cells had too few samples.
 """
 
@@ -16,10 +16,12 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-from ds_mission.control_law import ACTIONS, PLANES, load_limit_airspeed  # noqa: E402
-from ds_mission.generalization import SweepGrid  # noqa: E402
-from ds_mission.statistics import BinnedRates, Map2D, centres  # noqa: E402
+from ds_mission.analysis.control_law import ACTIONS, PLANES, load_limit_airspeed  # noqa: E402
+from ds_mission.analysis.generalization import SweepGrid  # noqa: E402
+from ds_mission.analysis.statistics import BinnedRates, Map2D, centres  # noqa: E402
 from ds_sim.config import GliderParams  # noqa: E402
+from ds_sim.dynamics import kinetic_energy, potential_energy  # noqa: E402
+from ds_sim.outcomes import OUTCOME_NAMES  # noqa: E402
 
 LABELS = {
     "psi_t_deg": r"$\psi_t$ (deg)", "w_ref": r"$w_\mathrm{ref}$ (m/s)", "delta": r"$\delta$ (m)",
@@ -91,7 +93,7 @@ def outcome_maps_figure(maps: dict[str, dict[str, Map2D]], path: str | Path, con
     """Rows: one plane each; columns: success (with the SR contour), crash, timeout rate."""
     fig, axes = plt.subplots(len(maps), 3, figsize=(13, 3.6 * len(maps)), squeeze=False, layout="constrained")
     for row, plane in zip(axes, maps.values()):
-        for ax, outcome in zip(row, ("success", "crash", "timeout")):
+        for ax, outcome in zip(row, OUTCOME_NAMES):
             _draw_map(ax, plane[outcome], f"{outcome} rate", 0.0, 1.0, "viridis" if outcome == "success" else "magma",
                       contour if outcome == "success" else None)
     return _save(fig, path)
@@ -115,7 +117,7 @@ def time_series_figure(example: dict[str, Any] | None, path: str | Path) -> Path
         return _save(fig, path)
     f, g = example["flight"], example["glider"]
     t = f["time"]
-    e_k, e_p = 0.5 * g.mass * f["u"] ** 2, g.mass * g.gravity * f["z"]
+    e_k, e_p = kinetic_energy(f["u"], g), potential_energy(f["z"], g)
     axes[0].plot(t, f["u"], label="u (m/s)")
     axes[0].plot(t, f["v_net"], label=r"$v_\mathrm{net}$ (m/s)")
     axes[0].plot(t, f["z"], label="z (m)")

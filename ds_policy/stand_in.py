@@ -16,8 +16,9 @@ from pathlib import Path
 import torch
 
 from ds_policy.config import TrainConfig
-from ds_policy.policy_file import ACTION_MAP, export_policy
+from ds_policy.policy_file import export_policy
 from ds_policy.ppo import PPOAgent
+from ds_sim.actions import ActionMap
 from ds_sim.config import EnvConfig, make_config
 from ds_sim.observations import observation_spec
 
@@ -46,11 +47,11 @@ def export_stand_in(path: str | Path, bank_deg: float = 0.0, lift_coefficient: f
     config = config or make_config()
     spec = observation_spec(config)
     g = config.glider
-    centre = (bank_deg / g.bank_limit_deg, (lift_coefficient - g.cl_min) / (0.5 * (g.cl_max - g.cl_min)) - 1.0)
+    centre = tuple(float(a) for a in ActionMap.from_glider(g).to_action(math.radians(bank_deg), lift_coefficient))
     actor = StandInActor(spec.size, centre, gain, seed)
     return export_policy(actor, path, {
         "algorithm": "stand-in", "observation_set": spec.name, "observation": spec.to_dict(),
-        "reward": config.reward, "env_config": config.to_dict(), "action_map": ACTION_MAP,
+        "reward": config.reward, "env_config": config.to_dict(),
         "training": {"note": "fixed-weight stand-in actor for stack tests", "bank_deg": bank_deg,
                      "lift_coefficient": lift_coefficient, "gain": gain, "seed": seed},
     })
@@ -66,7 +67,7 @@ def export_untrained(path: str | Path, seed: int = 0, config: EnvConfig | None =
     module = PPOAgent(spec.size, train).policy()
     return export_policy(module, path, {
         "algorithm": "ppo", "observation_set": spec.name, "observation": spec.to_dict(), "reward": config.reward,
-        "env_config": config.to_dict(), "action_map": ACTION_MAP,
+        "env_config": config.to_dict(),
         "training": {"steps": 0, "note": "untrained: initial weights of the training architecture",
                      "network": {"actor_hidden": list(train.network.actor_hidden)}},
     })

@@ -1,0 +1,102 @@
+"""Policies for evaluation (files, shipped names, callables), the env config they fly in, and
+outcome statistics over :class:`ds_sim.rollout.Episodes`.
+
+Flying them is :mod:`ds_sim.rollout`'s job (its docstring gives the protocol and the recorded
+trajectory fields): ``ds_sim.rollout.evaluate(resolve_policy(spec).act, ...)``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Union
+
+import numpy as np
+import torch
+
+from ds_policy.policy_file import load_policy, resolve_policy_path
+from ds_mission.analysis.statistics import BinnedRates, Map2D, binned_mean_2d, binned_rates, rate_summary
+from ds_sim.config import EnvConfig, make_config
+from ds_sim.observations import observation_spec
+from ds_sim.outcomes import OUTCOME_NAMES
+from ds_sim.rollout import Episodes, Policy
+
+PolicySpec = Union[str, Path, Policy]
+
+
+@dataclass
+class PolicyHandle:
+    """A policy ready to fly: ``act`` maps observations (B, n) to actions (B, 2) in [-1, 1];
+    ``metadata`` is the policy file's (None for a plain callable); ``spec`` is what workers
+    load it from (a path, or the callable itself)."""
+
+    name: str
+    act: Policy
+    metadata: dict[str, Any] | None
+    spec: PolicySpec
+
+    @property
+    def observation_set(self) -> str:
+        return "E1" if self.metadata is None else str(self.metadata["observation_set"])
+
+
+_LOADED: dict[str, PolicyHandle] = {}
+
+
+def resolve_policy(spec: PolicySpec, torch_threads: int = 1) -> PolicyHandle:
+    """Load a policy file (path or shipped name such as ``"default"``), cached per process, or
+    wrap a plain callable (taken as an E1 policy)."""
+    if isinstance(spec, PolicyHandle):
+        return spec
+    if callable(spec):
+        return PolicyHandle(getattr(spec, "__name__", type(spec).__name__), spec, None, spec)
+    torch.set_num_threads(torch_threads)
+    key = str(resolve_policy_path(spec))
+    if key not in _LOADED:
+        policy = load_policy(spec)
+        _LOADED[key] = PolicyHandle(Path(key).stem, policy, policy.metadata, key)
+    return _LOADED[key]
+
+
+def evaluation_config(policy: PolicyHandle, base: EnvConfig | None = None, **overrides: Any) -> EnvConfig:
+    """The paper's test distribution (or ``base``) with the policy's observation set and
+    ``overrides``; refuses a policy whose stored observation scaling differs from the
+    environment's (it would see wrongly scaled inputs)."""
+    config = make_config(base, observation_set=policy.observation_set, **overrides)
+    if policy.metadata is not None:
+        stored = policy.metadata["observation"]
+        spec = observation_spec(config)
+        if list(stored["features"]) != list(spec.features) or not np.allclose(stored["scales"], spec.scales):
+            raise ValueError(
+                f"policy {policy.name} expects features {stored['features']} scaled by {stored['scales']}, "
+                f"the environment gives {list(spec.features)} scaled by {list(spec.scales)}"
+            )
+    return config
+
+
+def outcome_summary(episodes: Episodes) -> dict[str, Any]:
+    """Counts, rates and Wilson 95 % intervals of success, crash and timeout, crash reasons,
+    and the mean flight time of successes (s)."""
+    out: dict[str, Any] = {name: rate_summary(episodes.is_(name)) for name in OUTCOME_NAMES}
+    crashed = episodes.crash_reason[episodes.is_("crash")]
+    reasons, counts = np.unique(crashed, return_counts=True)
+    out["crash_reasons"] = {str(r): int(c) for r, c in zip(reasons, counts)}
+    success = episodes.is_("success")
+    out["mean_success_time_s"] = float(episodes.duration[success].mean()) if success.any() else float("nan")
+    out["episodes"] = len(episodes)
+    return out
+
+
+def outcomes_by_bin(episodes: Episodes, key: str, edges: tuple[float, ...]) -> dict[str, BinnedRates]:
+    """Success, crash and timeout rates with Wilson intervals in bins of ``key`` (a field of
+    :class:`Episodes`, e.g. ``"psi_t_deg"`` or ``"w_ref"``)."""
+    values = getattr(episodes, key)
+    return {name: binned_rates(values, episodes.is_(name), edges) for name in OUTCOME_NAMES}
+
+
+def outcome_maps(
+    episodes: Episodes, x: str, y: str, x_edges: tuple[float, ...], y_edges: tuple[float, ...], min_count: int = 1
+) -> dict[str, Map2D]:
+    """Success, crash and timeout rate maps over two fields of :class:`Episodes`."""
+    return {name: binned_mean_2d(getattr(episodes, x), getattr(episodes, y), episodes.is_(name), x_edges,
+                                 y_edges, min_count, (x, y)) for name in OUTCOME_NAMES}
