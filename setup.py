@@ -30,6 +30,7 @@ setup(
         "casadi==3.8.2",
         "numba==0.68.1",
         "ray[default]==2.61.0",
+        "tensorboard==2.22.0",
     ],
     extras_require={"test": ["pytest>=8"]},
     entry_points={

@@ -105,7 +105,13 @@ class TrainConfig:
     eval_episodes: int = 1000
     eval_seed: int = 900_000  # selection seeds; the final report uses others
     checkpoint_every_steps: int = 5_000_000
+    # the paper's protocol: policy files exported at these fractions of total_steps (its Test SR
+    # averages five fixed late checkpoints); Training SR counts the episodes that end in the last
+    # training_sr_fraction of the steps
+    snapshot_fractions: tuple[float, ...] = (0.8, 0.85, 0.9, 0.95, 1.0)
+    training_sr_fraction: float = 0.25
     log_every_seconds: float = 30.0
+    tensorboard: bool = True  # event files next to log.csv (tensorboard --logdir runs)
 
     def to_dict(self) -> dict[str, Any]:
         return asdict(self)
@@ -229,7 +235,7 @@ def config_from_dict(data: dict[str, Any]) -> TrainConfig:
         if key in sections:
             kwargs[key] = sections[key](**{k: tuple(v) if isinstance(v, list) else v for k, v in value.items()})
         else:
-            kwargs[key] = value
+            kwargs[key] = tuple(value) if isinstance(value, list) else value
     return TrainConfig(**kwargs)
 
 

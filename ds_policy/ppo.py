@@ -183,7 +183,7 @@ def train_ppo(cfg: TrainConfig, run: TrainingRun, resume: dict[str, Any] | None,
             done = terminated | truncated
             rewards[t] = agent.return_scaler(reward, done) if p.normalize_returns else reward
             dones[t] = done
-            run.record_endings(info)
+            run.record_step(reward, info)
         advantages, returns = gae(rewards, buf_val.numpy(), dones, agent.value(run.obs), p.gamma, p.gae_lambda)
         batch = {"obs": buf_obs.reshape(-1, run.obs.shape[1]), "actions": buf_act.reshape(-1, 2),
                  "log_probs": buf_logp.reshape(-1), "advantages": torch.from_numpy(advantages).float().reshape(-1),
@@ -192,6 +192,7 @@ def train_ppo(cfg: TrainConfig, run: TrainingRun, resume: dict[str, Any] | None,
         iteration += 1
         run.advance(per_iter)
         speed = per_iter / (time.time() - t0)
+        run.snapshot_if_due(agent.policy)
         eval_sr = run.evaluate_if_due(agent.policy)
         run.log_iteration(speed, eval_sr, {"lr": lr, **stats}, f"std {stats['action_std']:.3f}")
         run.checkpoint_if_due(algorithm_state)

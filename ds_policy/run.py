@@ -3,11 +3,20 @@ step counter, progress lines and ``log.csv``, periodic evaluation and export, ch
 resume and stop requests. ``ds_policy.ppo`` and ``ds_policy.sac`` each hold only their
 algorithm's loop on top of a :class:`TrainingRun`.
 
-Run directory: ``config.json``, ``log.csv`` (one row per iteration or log window), ``last.ckpt``
-(everything needed to continue exactly: the algorithm's state, the env's
+Run directory: ``config.json``, ``log.csv`` (one row per iteration or log window: steps, speed,
+training success/crash/timeout over the last 2000 episodes, mean return and length of the
+episodes that ended in the window, each reward term's mean per decision, curriculum range,
+selection SR, the algorithm's losses), TensorBoard event files (``tb/``, the same scalars),
+``last.ckpt`` (everything needed to continue exactly: the algorithm's state, the env's
 ``state_dict()``, the last observation, the curriculum, counters, the torch RNG), ``best.pt``
-(the exported policy with the best deterministic success rate on the selection seeds) and
-``final.pt``.
+(the exported policy with the best deterministic success rate on the selection seeds),
+``snapshot_<step>.pt`` (exported at the fixed fractions ``snapshot_fractions`` of the run: the
+paper's Test SR averages such fixed late checkpoints), ``final.pt`` and ``summary.json``.
+
+Training SR (the paper's): the success rate of the training episodes that end while the step
+counter is in the last ``training_sr_fraction`` (a quarter) of ``total_steps``, counting only
+episodes drawn from the uniform part of the training distribution (not the weak-wind or
+psi_t-edge oversampling shares), with the curriculum's psi_t range of the moment.
 """
 
 from __future__ import annotations
@@ -91,7 +100,14 @@ class TrainingRun:
         self.started = time.time()
         self.last_print = 0.0
         self.recent: deque[str] = deque(maxlen=2000)
+        self.late = {"episodes": 0, "successes": 0}  # Training SR's episodes (see the module docstring)
+        self.snapshot_steps = sorted(int(round(f * config.total_steps)) for f in config.snapshot_fractions)
+        self.snapshots: list[str] = []
+        n = config.env.num_envs
+        self._return, self._length = np.zeros(n), np.zeros(n, dtype=np.int64)
+        self._window = {"returns": [], "lengths": [], "terms": {}, "decisions": 0}
         self.stop = StopRequest()
+        self._tensorboard: Any = None
 
     # ------------------------------------------------------------------ start
     def begin(self, resume: dict[str, Any] | None) -> None:
@@ -108,6 +124,8 @@ class TrainingRun:
         self.best_sr, self.best_step = resume["best_sr"], resume["best_step"]
         self.evaluations = resume["evaluations"]
         self.recent = deque(resume["recent"], maxlen=2000)
+        self.late, self.snapshots = resume["late"], resume["snapshots"]
+        self._return, self._length = resume["episode_return"], resume["episode_length"]
         self.continue_stages(resume)
 
     def continue_stages(self, source: dict[str, Any]) -> None:
@@ -128,8 +146,16 @@ class TrainingRun:
     def done(self) -> bool:
         return self.step >= self.cfg.total_steps
 
-    def record_endings(self, info: dict[str, Any]) -> None:
-        """Feed ended episodes (SAME_STEP autoreset's final_info) to the progress window and curriculum."""
+    def record_step(self, reward: np.ndarray, info: dict[str, Any]) -> None:
+        """Account one vector step: returns, lengths and reward terms for the log, and the
+        episodes that ended (SAME_STEP autoreset's final_info) for the progress window, the
+        curriculum and Training SR."""
+        self._return += reward
+        self._length += 1
+        window = self._window
+        window["decisions"] += reward.size
+        for name, values in info["reward_terms"].items():  # this step's, also in slots that just reset
+            window["terms"][name] = window["terms"].get(name, 0.0) + float(np.nansum(values))
         if "_final_info" not in info:
             return
         mask = info["_final_info"]
@@ -137,6 +163,18 @@ class TrainingRun:
         outcomes = final["outcome"][mask]
         self.recent.extend(outcomes.tolist())
         self.curriculum.record(outcomes == "success", final["oversampled"][mask])
+        window["returns"].extend(self._return[mask].tolist())
+        window["lengths"].extend(self._length[mask].tolist())
+        self._return[mask], self._length[mask] = 0.0, 0
+        if self.step >= (1.0 - self.cfg.training_sr_fraction) * self.cfg.total_steps:
+            uniform = ~final["oversampled"][mask]
+            self.late["episodes"] += int(uniform.sum())
+            self.late["successes"] += int((outcomes[uniform] == "success").sum())
+
+    @property
+    def training_sr(self) -> float:
+        """The paper's Training SR (NaN before the last quarter of the run)."""
+        return self.late["successes"] / self.late["episodes"] if self.late["episodes"] else float("nan")
 
     def advance(self, steps: int) -> None:
         """Count ``steps`` environment decision steps and widen the curriculum when it is due."""
@@ -161,6 +199,18 @@ class TrainingRun:
         self.next_eval += self.cfg.eval_every_steps
         return self.evaluate_and_export(policy())
 
+    def snapshot_if_due(self, policy: Callable[[], torch.nn.Module]) -> None:
+        """Export ``snapshot_<step>.pt`` when the run passes one of its fixed snapshot steps."""
+        due = [s for s in self.snapshot_steps if s <= self.step and s > self._last_snapshot_step()]
+        if not due:
+            return
+        path = self.dir / f"snapshot_{self.step}.pt"
+        self.export(policy(), path, {"snapshot_of_step": due[-1]})
+        self.snapshots.append(path.name)
+
+    def _last_snapshot_step(self) -> int:
+        return int(self.snapshots[-1].removeprefix("snapshot_").removesuffix(".pt")) if self.snapshots else -1
+
     def checkpoint_if_due(self, algorithm_state: AlgorithmState) -> None:
         if self.step >= self.next_ckpt:
             self.checkpoint(algorithm_state)
@@ -169,11 +219,32 @@ class TrainingRun:
     def log_iteration(self, speed: float, eval_sr: float, extra: dict[str, float], note: str) -> None:
         """One CSV row (common columns + the algorithm's ``extra``) and a progress line."""
         recent = np.array(self.recent) if self.recent else np.array([""])
-        self._write_row({"step": self.step, "minutes": round(self.elapsed / 60, 3), "steps_per_s": round(speed),
-                         **{f"train_{k}": float(np.mean(recent == k)) for k in OUTCOME_NAMES},
-                         "psi_t_low": self.curriculum.low, "psi_t_high": self.curriculum.high,
-                         "eval_success": eval_sr, **extra})
+        w = self._window
+        row = {"step": self.step, "minutes": round(self.elapsed / 60, 3), "steps_per_s": round(speed),
+               **{f"train_{k}": float(np.mean(recent == k)) for k in OUTCOME_NAMES},
+               "episode_return": float(np.mean(w["returns"])) if w["returns"] else float("nan"),
+               "episode_length": float(np.mean(w["lengths"])) if w["lengths"] else float("nan"),
+               **{f"reward_{k}": v / max(w["decisions"], 1) for k, v in sorted(w["terms"].items())},
+               "training_sr": self.training_sr,
+               "psi_t_low": self.curriculum.low, "psi_t_high": self.curriculum.high,
+               "eval_success": eval_sr, **extra}
+        self._window = {"returns": [], "lengths": [], "terms": {}, "decisions": 0}
+        self._write_row(row)
+        self._write_tensorboard(row)
         self._progress(speed, note, force=not np.isnan(eval_sr))
+
+    def _write_tensorboard(self, row: dict[str, Any]) -> None:
+        if not self.cfg.tensorboard:
+            return
+        if self._tensorboard is None:
+            from torch.utils.tensorboard import SummaryWriter  # loads tensorboard only when asked
+
+            self._tensorboard = SummaryWriter(str(self.dir / "tb"))
+        for key, value in row.items():
+            if key != "step" and isinstance(value, (int, float)) and not np.isnan(value):
+                group = "eval" if key == "eval_success" else "train"
+                self._tensorboard.add_scalar(f"{group}/{key}", value, self.step)
+        self._tensorboard.flush()
 
     def _write_row(self, row: dict[str, Any]) -> None:
         new = not self.log_path.exists()
@@ -236,16 +307,24 @@ class TrainingRun:
                    "curriculum": self.curriculum.state_dict(), "env": self.env.state_dict(), "obs": self.obs,
                    "step": self.step, "next_eval": self.next_eval, "next_ckpt": self.next_ckpt,
                    "elapsed": self.elapsed, "best_sr": self.best_sr, "best_step": self.best_step,
-                   "evaluations": self.evaluations, "recent": list(self.recent),
+                   "evaluations": self.evaluations, "recent": list(self.recent), "late": self.late,
+                   "snapshots": self.snapshots, "episode_return": self._return, "episode_length": self._length,
                    "torch_rng": torch.get_rng_state(), "stages": self.stages}
         tmp = self.dir / "last.ckpt.tmp"
         torch.save(payload, tmp)
         tmp.replace(self.dir / "last.ckpt")
 
     def finish(self, policy_module: torch.nn.Module, algorithm_state: AlgorithmState) -> Path:
-        """Final evaluation, checkpoint and ``final.pt``; returns the best policy's path."""
+        """Final evaluation, checkpoint, ``final.pt`` and ``summary.json``; returns the best
+        policy's path."""
         self.evaluate_and_export(policy_module)
         self.checkpoint(algorithm_state)
         self.export(policy_module, self.dir / "final.pt",
                     {"selection_success_rate": self.evaluations[-1]["success_rate"]})
+        summary = {"steps": self.step, "minutes": round(self.elapsed / 60, 2), "training_sr": self.training_sr,
+                   "training_sr_episodes": self.late["episodes"], "best_selection_sr": self.best_sr,
+                   "best_step": self.best_step, "snapshots": self.snapshots}
+        (self.dir / "summary.json").write_text(json.dumps(summary, indent=1))
+        if self._tensorboard is not None:
+            self._tensorboard.close()
         return self.dir / "best.pt"

@@ -177,7 +177,7 @@ def train_sac(cfg: TrainConfig, run: TrainingRun, resume: dict[str, Any] | None,
         if "_final_obs" in info:
             real_next[info["_final_obs"]] = info["final_obs"][info["_final_obs"]]
         buffer.add(run.obs, action, reward, real_next, done)
-        run.record_endings(info)
+        run.record_step(reward, info)
         run.obs = next_obs
         window_steps += env.num_envs
         if run.step + env.num_envs >= c.warmup_steps:
@@ -187,6 +187,7 @@ def train_sac(cfg: TrainConfig, run: TrainingRun, resume: dict[str, Any] | None,
                 updates += 1
                 debt -= 1.0
         run.advance(env.num_envs)
+        run.snapshot_if_due(agent.policy)
         eval_sr = run.evaluate_if_due(agent.policy)
         now = time.time()
         if now - window_start >= cfg.log_every_seconds or not np.isnan(eval_sr):

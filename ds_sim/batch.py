@@ -203,7 +203,7 @@ class SoaringBatch:
             "target": {"x": tx[sel].copy(), "y": ty[sel].copy()},
             "time": ep.time[sel].copy(),
             "decision": ep.decisions[sel].copy(),
-            "episode": ep.episode[sel].copy(),
+            "episode_index": ep.episode[sel].copy(),
             "psi_t": ep.psi_t[sel].copy(),
             "oversampled": ep.oversampled[sel].copy(),
             "wind_params": {
@@ -329,13 +329,16 @@ class SoaringBatch:
             load_factor=q.load_factor,
         )
         with np.errstate(all="ignore"):
-            reward = self.reward_fn.step(terms, code == SUCCESS, code == CRASH, timeout)
+            components = self.reward_fn.components(terms)
+            reward = self.reward_fn.step(components, code == SUCCESS, code == CRASH, timeout)
         reward = np.nan_to_num(reward, nan=self.config.weights.crash)
         info = self.describe(quantities=q)
+        info["reward_terms"] = components
         info["action_clipped"] = ep.last_clipped
         info["clipped_actions"] = ep.clipped_actions.copy()
         info["outcome"] = _names(OUTCOMES, code)
         info["crash_reason"] = _names(CRASH_REASONS, reason)
+        info["is_success"] = code == SUCCESS
         return {
             "reward": reward,
             "terminated": (code == SUCCESS) | (code == CRASH),

@@ -47,26 +47,36 @@ class RewardFunction:
         self.energy_norm = e_norm
         self.distance_norm = g.l_c
 
-    def process(self, t: RewardTerms) -> np.ndarray:
+    def process_terms(self, t: RewardTerms) -> dict[str, np.ndarray]:
+        """The weighted process terms of this reward, by name (``harvest`` and ``progress`` for
+        Rwd.1-3, ``energy_change`` and ``distance_change`` for Rwd.4)."""
         w = self.w
         if self.kind == "rwd4":
-            return w.xi_e * t.energy_change / self.energy_norm + w.xi_d * t.progress / self.distance_norm
-        reward = np.zeros_like(t.v_net)
+            return {"energy_change": w.xi_e * t.energy_change / self.energy_norm,
+                    "distance_change": w.xi_d * t.progress / self.distance_norm}
+        terms: dict[str, np.ndarray] = {}
         if self.kind in ("rwd1", "rwd3"):
-            reward += w.xi_edot * t.harvest_rate / self.harvest_norm
+            terms["harvest"] = w.xi_edot * t.harvest_rate / self.harvest_norm
         if self.kind in ("rwd1", "rwd2"):
             ratio = np.clip(t.v_net / np.maximum(t.airspeed, 1e-6), -w.v_ratio_clip, w.v_ratio_clip)
-            reward += w.xi_v * ratio
-        return reward
+            terms["progress"] = w.xi_v * ratio
+        return terms
 
     def constraint(self, t: RewardTerms) -> np.ndarray:
         w = self.w
         excess = t.load_factor > w.load_limit
         return np.where(excess, -w.xi_load * (t.load_factor - w.load_penalty_offset), 0.0)
 
-    def step(self, t: RewardTerms, success: np.ndarray, crash: np.ndarray, timeout: np.ndarray) -> np.ndarray:
-        """Reward of one decision for each episode (terminal rewards replace the step reward)."""
-        reward = self.process(t) + self.constraint(t)
+    def components(self, t: RewardTerms) -> dict[str, np.ndarray]:
+        """The step reward's parts by name: the process terms and ``constraint``."""
+        return {**self.process_terms(t), "constraint": self.constraint(t)}
+
+    def step(self, components: dict[str, np.ndarray], success: np.ndarray, crash: np.ndarray,
+             timeout: np.ndarray) -> np.ndarray:
+        """Reward of one decision for each episode from its :meth:`components` (terminal rewards
+        replace the step reward)."""
+        process = sum((v for k, v in components.items() if k != "constraint"), np.zeros_like(success, dtype=float))
+        reward = process + components["constraint"]
         reward = np.where(success, self.w.success, reward)
         reward = np.where(crash, self.w.crash, reward)
         return np.where(timeout & ~success & ~crash, self.w.timeout, reward)

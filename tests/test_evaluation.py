@@ -160,3 +160,16 @@ def test_cli_test_suite_writes_report(tmp_path, capsys):
     assert "97.3 %" in md and "test_outcomes_by_bin.png" in md
     assert (out / "test_outcomes_by_bin.png").stat().st_size > 0
     assert "[test]" in capsys.readouterr().out  # progress lines
+
+
+def test_cli_takes_run_directories_for_their_snapshots(tmp_path, capsys):
+    run = tmp_path / "run"
+    for step in (20, 100):  # numeric order, not text order
+        _export(run / f"snapshot_{step}.pt")
+    out = tmp_path / "report"
+    assert main(["--policy", str(run), "--suite", "test", "--out", str(out), "--episodes", "8"]) == 0
+    test = json.loads((out / "report.json").read_text())["suites"]["test"]
+    assert test["success_rate"]["n"] == 2
+    (tmp_path / "empty").mkdir()
+    assert main(["--policy", str(tmp_path / "empty"), "--suite", "test", "--out", str(out)]) == 2
+    assert "no snapshot_*.pt" in capsys.readouterr().err

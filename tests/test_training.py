@@ -220,3 +220,48 @@ def test_card_lists_the_init_from_stages_of_a_policy(tmp_path, monkeypatch):
     assert [s["command"].split("--run-dir ")[1].split()[0] for s in stages] == [str(tmp_path / "first"), "second"]
     assert [s["steps"] for s in stages] == [4096, 2048]
     assert metadata_stages(read_metadata(tmp_path / "first" / "final.pt")) is None  # a single stage
+
+
+@pytest.mark.parametrize("algorithm", ["ppo", "sac"])
+def test_protocol_files_training_sr_and_curves(tmp_path, algorithm):
+    """Snapshots at the fixed fractions, Training SR over exactly the last quarter's uniformly
+    drawn episodes, log.csv and TensorBoard with return, length and reward terms."""
+    import csv
+
+    from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+
+    from ds_policy.config import config_from_dict
+    from ds_policy.run import TrainingRun
+
+    overrides = [f"algorithm={algorithm}", "total_steps=8192", "eval_every_steps=100000000", "sac.warmup_steps=1024",
+                 "snapshot_fractions=(0.5,1.0)", "training_sr_fraction=0.25", "env.max_decisions=40", "log_every_seconds=0"]
+    assert _run(tmp_path, "proto", *overrides) == 0
+    run_dir = tmp_path / "proto"
+    summary = json.loads((run_dir / "summary.json").read_text())
+    assert summary["snapshots"] == ["snapshot_4096.pt", "snapshot_8192.pt"]
+    assert all(load_policy(run_dir / name).metadata["training"]["steps"] in (4096, 8192) for name in summary["snapshots"])
+    # replay the run's episodes: Training SR counts the uniform episodes ending at step >= 6144
+    cfg = config_from_dict(json.loads((run_dir / "config.json").read_text()))
+    replay = TrainingRun(cfg, tmp_path / "replay", "check")
+    replay.step = 6144
+    n = cfg.env.num_envs
+    ended = np.zeros(n, bool)
+    ended[:3] = True
+    outcome, oversampled = np.full(n, "", dtype="<U7"), np.zeros(n, bool)
+    outcome[:3], oversampled[2] = ["success", "crash", "success"], True  # the third is from an oversampled share
+    info = {"reward_terms": {"progress": np.zeros(n)}, "_final_info": ended,
+            "final_info": {"outcome": outcome, "oversampled": oversampled}}
+    replay.record_step(np.zeros(n), info)
+    assert replay.late == {"episodes": 2, "successes": 1} and replay.training_sr == 0.5
+    ckpt = torch.load(run_dir / "last.ckpt", weights_only=False)
+    assert summary["training_sr_episodes"] == ckpt["late"]["episodes"] > 0
+    assert summary["training_sr"] == ckpt["late"]["successes"] / ckpt["late"]["episodes"]
+    rows = list(csv.DictReader((run_dir / "log.csv").open()))
+    assert {"episode_return", "episode_length", "reward_harvest", "reward_progress", "reward_constraint",
+            "training_sr"} <= set(rows[-1])
+    assert any(float(r["episode_length"]) > 0 for r in rows if r["episode_length"] != "nan")
+    events = EventAccumulator(str(run_dir / "tb"))
+    events.Reload()
+    tags = events.Tags()["scalars"]
+    assert {"train/episode_return", "train/reward_progress", "train/train_success"} <= set(tags)
+    assert events.Scalars("train/train_success")[-1].step == 8192

@@ -24,11 +24,13 @@ from ds_mission.analysis.config import SUITES, EvaluationSettings
 from ds_mission.analysis.evaluation import resolve_policy
 from ds_mission.analysis.report import write_report
 from ds_mission.analysis.suites import SUITE_FUNCTIONS, SuiteRun
+from ds_policy.policy_file import PolicyFileError
 
 
 def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     parser = argparse.ArgumentParser(prog="python -m ds_mission.evaluate", description=__doc__.split("\n\n")[0])
-    parser.add_argument("--policy", nargs="+", required=True, help="policy file(s) or shipped name ('default')")
+    parser.add_argument("--policy", nargs="+", required=True,
+                        help="policy file(s), shipped name ('default') or training run directories (their snapshots)")
     parser.add_argument("--suite", choices=(*SUITES, "all"), default="all")
     parser.add_argument("--out", type=Path, required=True, help="output folder")
     parser.add_argument("--episodes", type=int, default=None, help="episodes per suite (quick runs)")
@@ -36,6 +38,22 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     parser.add_argument("--workers", type=int, default=1, help="Ray workers (1: in this process)")
     parser.add_argument("--batch-size", type=int, default=None, help="episodes simulated together")
     return parser.parse_args(argv)
+
+
+def policy_files(specs: list[str]) -> list[str]:
+    """Policy files, shipped names and run directories (each stands for its ``snapshot_*.pt``
+    files, the paper's fixed late checkpoints) as a list of files and names."""
+    out: list[str] = []
+    for spec in specs:
+        path = Path(spec)
+        if path.is_dir():
+            snapshots = sorted(path.glob("snapshot_*.pt"), key=lambda p: int(p.stem.removeprefix("snapshot_")))
+            if not snapshots:
+                raise ValueError(f"{path} holds no snapshot_*.pt policy files (a training run directory has them)")
+            out += [str(p) for p in snapshots]
+        else:
+            out.append(spec)
+    return out
 
 
 def settings_from(args: argparse.Namespace) -> EvaluationSettings:
@@ -52,7 +70,11 @@ def main(argv: list[str] | None = None) -> int:
     os.environ.setdefault("OMP_NUM_THREADS", "1")
     settings = settings_from(args)
     progress = _printer()
-    policies = [resolve_policy(p, settings.torch_threads) for p in args.policy]
+    try:
+        policies = [resolve_policy(p, settings.torch_threads) for p in policy_files(args.policy)]
+    except (PolicyFileError, ValueError) as exc:
+        print(f"python -m ds_mission.evaluate: {exc}", file=sys.stderr)
+        return 2
     suites = list(SUITES) if args.suite == "all" else [args.suite]
     run = SuiteRun(policies, settings, args.out, args.workers, progress)
     args.out.mkdir(parents=True, exist_ok=True)
