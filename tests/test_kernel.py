@@ -69,3 +69,34 @@ def test_kernel_only_integrates_the_logistic_layer():
     with pytest.raises(ValueError, match="logistic layer only"):
         SoaringBatch(make_config(wind="log"), 4, compiled=True)
     assert not SoaringBatch(make_config(wind="log"), 4).compiled
+
+
+def test_kernel_classifies_an_end_as_classify_end_does():
+    """ds_sim.kernel mirrors ds_sim.outcomes.classify_end: after a step of dt = 0 (finite states
+    stay put; NaN spreads through 0 * NaN) the kernel's codes and reasons equal the function's on
+    the kernel's states, which hit every rule, alone and together (success over crash,
+    non-finite over altitude over airspeed over steep)."""
+    from ds_sim.kernel import advance_logistic
+    from ds_sim.outcomes import classify_end, end_conditions
+
+    cfg = make_config()
+    radius2, theta_limit = cfg.target_radius**2, np.radians(cfg.theta_limit_deg)
+    rng = np.random.default_rng(0)
+    n = 4000
+    state = np.stack([rng.uniform(0.0, 20.0, n), rng.uniform(-1.6, 1.6, n), rng.uniform(-3, 3, n),
+                      rng.uniform(-60, 60, n), rng.uniform(-60, 60, n), rng.uniform(-0.5, 3.0, n)])
+    state[rng.integers(0, 6, 200), rng.integers(0, n, 200)] = np.nan
+    state[5, :50] = np.inf
+    target = np.zeros((2, n))
+    code, reason = np.zeros(n, np.int8), np.zeros(n, np.int8)
+    trig = np.stack([np.cos(state[1]), np.sin(state[1]), np.cos(state[2]), np.sin(state[2])])
+    ones, zeros = np.ones(n), np.zeros(n)
+    with np.errstate(all="ignore"):
+        advance_logistic(state, np.zeros(n), code, reason, trig, zeros, zeros, zeros, ones * 10.0, ones,
+                         ones * 4.0, ones, zeros, target, np.zeros((2, n)), 9.81, 0.0, 1, cfg.z_min, cfg.u_min,
+                         theta_limit, radius2)
+    want_code, want_reason = classify_end(*end_conditions(state, target[0], target[1], radius2, cfg.z_min,
+                                                          cfg.u_min, theta_limit))
+    np.testing.assert_array_equal(code, want_code)
+    np.testing.assert_array_equal(reason, want_reason)
+    assert len(set(want_reason.tolist())) == 5 and len(set(want_code.tolist())) == 3  # every rule was hit
