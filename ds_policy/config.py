@@ -63,6 +63,11 @@ class PPOConfig:
     final_learning_rate: float = 3e-5  # linear anneal over total_steps
     gamma: float = 0.995
     gae_lambda: float = 0.95
+    # a longer horizon for the rest of the run once this fraction of total_steps is done (1: never);
+    # flights take ~550 decisions and 0.995^550 = 6 %: the success reward is invisible at first
+    long_horizon_from: float = 1.0
+    gamma_long: float = 0.999
+    gae_lambda_long: float = 0.98
     clip_coef: float = 0.2
     value_coef: float = 0.5
     entropy_coef: float = 0.001
@@ -133,6 +138,14 @@ def _sac_paper() -> TrainConfig:
 PROFILES: dict[str, TrainConfig] = {
     # The CPU-fast default: PPO over 1024 batched envs with weak-wind and edge oversampling.
     "ppo": TrainConfig(),
+    # The fast recipe, one run: PPO with gamma 0.995 while the curriculum widens, then gamma 0.999
+    # and GAE lambda 0.98 (what lifted the shipped PPO policy from 94 % to 97.7 %), weak wind and
+    # the psi_t ends sampled harder, the learning rate annealed to 1e-5.
+    "fast": TrainConfig(
+        total_steps=150_000_000,
+        env=EnvSettings(weak_wind_fraction=0.4, psi_t_edge_fraction=0.5),
+        ppo=PPOConfig(final_learning_rate=1e-5, long_horizon_from=0.2),
+    ),
     # Fine-tuning stage: full psi_t range, bigger batches, lower annealed learning rate.
     "ppo_finetune": TrainConfig(
         total_steps=50_000_000,

@@ -93,6 +93,14 @@ class PPOAgent:
             group["lr"] = lr
         return lr
 
+    def horizon(self, fraction_done: float) -> tuple[float, float]:
+        """(gamma, GAE lambda) at this point of the run; the return scaler follows gamma."""
+        c = self.cfg
+        long = fraction_done >= c.long_horizon_from
+        gamma, lam = (c.gamma_long, c.gae_lambda_long) if long else (c.gamma, c.gae_lambda)
+        self.return_scaler.gamma = gamma
+        return gamma, lam
+
     def update(self, batch: dict[str, torch.Tensor], generator: torch.Generator) -> dict[str, float]:
         """``epochs`` passes of clipped-surrogate minibatch updates over a flattened rollout."""
         c = self.cfg
@@ -172,6 +180,7 @@ def train_ppo(cfg: TrainConfig, run: TrainingRun, resume: dict[str, Any] | None,
         run.pause_if_asked(algorithm_state)
         t0 = time.time()
         lr = agent.set_learning_rate(run.step / cfg.total_steps)
+        gamma, lam = agent.horizon(run.step / cfg.total_steps)
         buf_obs = torch.zeros((*shape, run.obs.shape[1]))
         buf_act = torch.zeros((*shape, 2))
         buf_logp, buf_val = torch.zeros(shape), torch.zeros(shape)
@@ -184,7 +193,7 @@ def train_ppo(cfg: TrainConfig, run: TrainingRun, resume: dict[str, Any] | None,
             rewards[t] = agent.return_scaler(reward, done) if p.normalize_returns else reward
             dones[t] = done
             run.record_step(reward, info)
-        advantages, returns = gae(rewards, buf_val.numpy(), dones, agent.value(run.obs), p.gamma, p.gae_lambda)
+        advantages, returns = gae(rewards, buf_val.numpy(), dones, agent.value(run.obs), gamma, lam)
         batch = {"obs": buf_obs.reshape(-1, run.obs.shape[1]), "actions": buf_act.reshape(-1, 2),
                  "log_probs": buf_logp.reshape(-1), "advantages": torch.from_numpy(advantages).float().reshape(-1),
                  "returns": torch.from_numpy(returns).float().reshape(-1)}
@@ -194,6 +203,6 @@ def train_ppo(cfg: TrainConfig, run: TrainingRun, resume: dict[str, Any] | None,
         speed = per_iter / (time.time() - t0)
         run.snapshot_if_due(agent.policy)
         eval_sr = run.evaluate_if_due(agent.policy)
-        run.log_iteration(speed, eval_sr, {"lr": lr, **stats}, f"std {stats['action_std']:.3f}")
+        run.log_iteration(speed, eval_sr, {"lr": lr, "gamma": gamma, **stats}, f"std {stats['action_std']:.3f}")
         run.checkpoint_if_due(algorithm_state)
     return run.finish(agent.policy(), algorithm_state)
