@@ -32,7 +32,7 @@ setup(
         "ray[default]==2.61.0",
         "tensorboard==2.22.0",
     ],
-    extras_require={"test": ["pytest>=8"]},
+    extras_require={"test": ["pytest>=8", "stable-baselines3==2.9.2", "moviepy==2.2.1"]},
     entry_points={
         "console_scripts": [
             "ds-sim-node = ds_sim.sim_node:main",

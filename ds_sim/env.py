@@ -26,6 +26,20 @@ pin any of these (``psi_t_deg``, ``w_ref``, ``delta``, ``z0``, ``psi_w_deg``, ``
 End: terminated on success (within 2 l_c of the target) or crash (z < z_min = 0.5 m, or
 u <= 1 m/s, |theta| >= 85 deg, non-finite state; ``info["crash_reason"]`` says which);
 truncated after N = 2000 decisions (``info["outcome"] == "timeout"``).
+
+Info (every step; units SI, radians, Earth frame): ``state`` {u, theta, psi, x, y, z}, ``wind``
+{x, y, shear}, ``bank``, ``lift_coefficient``, ``load_factor``, ``energy`` (J), ``harvest_rate``
+(W), ``v_net`` (m/s towards the target), ``distance`` (m), ``target`` {x, y}, ``time`` (s),
+``decision``, ``episode_index`` (episodes started in this env since seeding, from 0), ``psi_t``,
+``oversampled``, ``wind_params`` {w_ref, delta, z0, psi_w}, ``action_clipped``,
+``clipped_actions``, ``outcome`` ("" while running, "success", "crash", "timeout"),
+``crash_reason`` and ``is_success`` (True on the step that reaches the target: what Stable
+Baselines3's Monitor and logger read as the success rate). The keys Gymnasium's wrappers and SB3
+add (``episode`` {r, l, t}, ``TimeLimit.truncated``, ``terminal_observation``) are left to them.
+
+Rendering (``render_mode``, as Gymnasium's classic-control envs): "rgb_array" gives the flight so
+far as an (H, W, 3) uint8 frame, "human" shows it in a matplotlib window at ``render_fps`` (one
+frame per decision); see :mod:`ds_sim.render`.
 """
 
 from __future__ import annotations
@@ -39,6 +53,7 @@ from gymnasium import spaces
 from ds_sim.batch import SoaringBatch
 from ds_sim.config import EnvConfig, ScenarioRanges, make_config
 from ds_sim.observations import ObservationSpec
+from ds_sim.render import RENDER_FPS, RENDER_MODES, FlightRenderer, check_render_mode
 
 
 def observation_space(spec: ObservationSpec) -> spaces.Box:
@@ -62,13 +77,17 @@ def _scalar_tree(tree: dict[str, Any]) -> dict[str, Any]:
 class DynamicSoaringEnv(gym.Env):
     """One dynamic-soaring episode at a time (see the module docstring for the full spec)."""
 
-    metadata = {"render_modes": []}
+    metadata = {"render_modes": RENDER_MODES, "render_fps": RENDER_FPS}
 
-    def __init__(self, config: EnvConfig | None = None, **overrides: Any) -> None:
+    def __init__(self, config: EnvConfig | None = None, render_mode: str | None = None, **overrides: Any) -> None:
+        check_render_mode(render_mode)
         self.config = make_config(config, **overrides)
         self.batch = SoaringBatch(self.config, 1)
         self.observation_space = observation_space(self.batch.spec)
         self.action_space = action_space()
+        self.metadata = {**self.metadata, "render_fps": 1.0 / self.config.glider.t_decision}
+        self.render_mode = render_mode
+        self._renderer = None if render_mode is None else FlightRenderer(self.config, render_mode, 1)
         self._needs_reset = True
 
     @property
@@ -85,6 +104,10 @@ class DynamicSoaringEnv(gym.Env):
             self.batch.use_generators([self.np_random])
         self.batch.reset_slots(np.array([0]), options)
         self._needs_reset = False
+        if self._renderer is not None:
+            self._renderer.restart(self.batch)
+            if self.render_mode == "human":
+                self.render()
         return self.batch.observe()[0], _scalar_tree(self.batch.describe())
 
     def step(self, action: np.ndarray):
@@ -95,4 +118,28 @@ class DynamicSoaringEnv(gym.Env):
         terminated = bool(result["terminated"][0])
         truncated = bool(result["truncated"][0])
         self._needs_reset = terminated or truncated
+        if self._renderer is not None:
+            self._renderer.record(self.batch)
+            if self.render_mode == "human":
+                self.render()
         return obs, float(result["reward"][0]), terminated, truncated, _scalar_tree(result["info"])
+
+    def render(self) -> np.ndarray | None:
+        """The flight so far as an (H, W, 3) uint8 frame ("rgb_array"), or shown in the window
+        ("human", returns None); with no render mode, None and a warning as in Gymnasium."""
+        if self._renderer is None:
+            gym.logger.warn("render() called without a render mode: make the env with render_mode='rgb_array'")
+            return None
+        if self._needs_reset and not self._renderer.traces:
+            raise RuntimeError("call reset() before render(): there is no flight to draw yet")
+        (frame,) = self._renderer.frames()
+        if self.render_mode == "human":
+            self._renderer.show(frame)
+            return None
+        return frame
+
+    def close(self) -> None:
+        if self._renderer is not None:
+            self._renderer.close()
+        super().close()
+

@@ -11,6 +11,11 @@ so for a reset slot its new episode.
 
 ``reset(seed=s)`` seeds slot i with ``s + i``: slot i then flies exactly the episodes of
 ``DynamicSoaringEnv`` reset with seed ``s + i`` and stepped with the same actions.
+
+Rendering: with ``render_mode`` "rgb_array", ``render()`` returns a tuple of frames (Gymnasium's
+vector convention), one per recorded slot: the current episodes of slots 0 .. K-1,
+``render_envs=K`` (4 by default, at most ``num_envs``). Gymnasium's vector ``RecordVideo`` tiles
+them into one frame when K == ``num_envs``; "human" shows them tiled (:func:`ds_sim.render.tile`).
 """
 
 from __future__ import annotations
@@ -18,6 +23,7 @@ from __future__ import annotations
 from dataclasses import replace
 from typing import Any
 
+import gymnasium as gym
 import numpy as np
 from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
@@ -25,14 +31,17 @@ from gymnasium.vector.utils import batch_space
 from ds_sim.batch import SoaringBatch
 from ds_sim.config import EnvConfig, ScenarioRanges, make_config
 from ds_sim.env import action_space, observation_space
+from ds_sim.render import RENDER_FPS, RENDER_MODES, FlightRenderer, check_render_mode, tile
 
 
 class DynamicSoaringVectorEnv(VectorEnv):
     """B dynamic-soaring episodes in one batched simulator (see module docstring)."""
 
-    metadata = {"autoreset_mode": AutoresetMode.SAME_STEP, "render_modes": []}
+    metadata = {"autoreset_mode": AutoresetMode.SAME_STEP, "render_modes": RENDER_MODES, "render_fps": RENDER_FPS}
 
-    def __init__(self, num_envs: int = 1, config: EnvConfig | None = None, **overrides: Any) -> None:
+    def __init__(self, num_envs: int = 1, config: EnvConfig | None = None, render_mode: str | None = None,
+                 render_envs: int = 4, **overrides: Any) -> None:
+        check_render_mode(render_mode)
         self.config = make_config(config, **overrides)
         self.num_envs = num_envs
         self.batch = SoaringBatch(self.config, num_envs)
@@ -40,6 +49,10 @@ class DynamicSoaringVectorEnv(VectorEnv):
         self.single_action_space = action_space()
         self.observation_space = batch_space(self.single_observation_space, num_envs)
         self.action_space = batch_space(self.single_action_space, num_envs)
+        self.metadata = {**self.metadata, "render_fps": 1.0 / self.config.glider.t_decision}
+        self.render_mode = render_mode
+        self._renderer = (None if render_mode is None
+                          else FlightRenderer(self.config, render_mode, min(render_envs, num_envs)))
         self._started = False
 
     @property
@@ -81,6 +94,10 @@ class DynamicSoaringVectorEnv(VectorEnv):
         else:
             self.batch.reset_slots(everything)
         self._started = True
+        if self._renderer is not None:
+            self._renderer.restart(self.batch)
+            if self.render_mode == "human":
+                self.render()
         return self.batch.observe(), self.batch.describe()
 
     def state_dict(self) -> dict[str, Any]:
@@ -97,6 +114,8 @@ class DynamicSoaringVectorEnv(VectorEnv):
             raise ValueError("the saved env state belongs to an env of another config or size")
         self.batch.load_state_dict(state["batch"])
         self._started = True
+        if self._renderer is not None:
+            self._renderer.restart(self.batch)
 
     def step(self, actions: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, dict[str, Any]]:
         if not self._started:
@@ -118,9 +137,32 @@ class DynamicSoaringVectorEnv(VectorEnv):
             info["outcome"][done] = ""
             info["crash_reason"][done] = ""
             info["action_clipped"][done] = False
+            info["is_success"][done] = False
             info["final_obs"], info["_final_obs"] = final_obs, mask
             info["final_info"], info["_final_info"] = final_info, mask
+        if self._renderer is not None:
+            self._renderer.record(self.batch, done)
+            if self.render_mode == "human":
+                self.render()
         return obs, result["reward"], terminated, truncated, info
+
+    def render(self) -> tuple[np.ndarray, ...] | None:
+        """"rgb_array": one (H, W, 3) uint8 frame per recorded slot (see module docstring);
+        "human": the frames tiled in one window, returns None; no render mode: None."""
+        if self._renderer is None:
+            gym.logger.warn("render() called without a render mode: make the env with render_mode='rgb_array'")
+            return None
+        if not self._started:
+            raise RuntimeError("call reset() before render(): there is no flight to draw yet")
+        frames = self._renderer.frames()
+        if self.render_mode == "human":
+            self._renderer.show(tile(frames))
+            return None
+        return frames
+
+    def close_extras(self, **kwargs: Any) -> None:
+        if self._renderer is not None:
+            self._renderer.close()
 
 
 def _gather_tree(tree: dict[str, Any], index: np.ndarray, size: int) -> dict[str, Any]:

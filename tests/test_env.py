@@ -1,6 +1,8 @@
 """Environment checks: Gymnasium API, single vs batched, reset options, observations, bad input."""
 
 import math
+import subprocess
+import sys
 
 import gymnasium as gym
 import numpy as np
@@ -156,11 +158,30 @@ def test_success_and_timeout():
     _, info = env.reset(seed=0, options={"target": {"x": 43.5, "y": 0.0}, "w_ref": 0.0,
                                          "state": {"x": 0.0, "y": 0.0, "psi": 0.0, "u": 20.0, "z": 20.0}})
     _, reward, terminated, truncated, info = env.step(np.array([0.0, 0.3], dtype=np.float32))
-    assert terminated and info["outcome"] == "success" and reward == 20.0
+    assert terminated and info["outcome"] == "success" and reward == 20.0 and info["is_success"]
     env.reset(seed=0, options={"state": {"z": 40.0}, "target": {"x": 1e5, "y": 0.0}})
     for _ in range(3):
         _, reward, terminated, truncated, info = env.step(np.array([0.0, 0.3], dtype=np.float32))
     assert truncated and not terminated and info["outcome"] == "timeout" and reward == -15.0
+    assert not info["is_success"]
+
+
+def test_info_keys_leave_gymnasium_and_sb3_keys_alone():
+    env = gym.make(ENV)
+    _, info = env.reset(seed=0)
+    assert info["episode_index"] == 0
+    _, _, _, _, info = env.step(np.array([0.0, 0.3], dtype=np.float32))
+    assert "episode" not in info and "TimeLimit.truncated" not in info and "terminal_observation" not in info
+    assert info["is_success"] is False
+    env.reset()
+    assert env.step(np.array([0.0, 0.3], dtype=np.float32))[4]["episode_index"] == 1
+
+
+def test_import_and_unrendered_env_load_no_matplotlib_torch_or_rclpy():
+    code = ("import sys, gymnasium as gym, ds_sim; env = gym.make('DynamicSoaring-v0'); env.reset(seed=0); "
+            "print(sorted(m for m in ('matplotlib', 'torch', 'rclpy') if m in sys.modules))")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout
+    assert out.strip() == "[]"
 
 
 def test_moving_target_moves():
