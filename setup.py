@@ -31,6 +31,7 @@ setup(
         "numba==0.68.1",
         "ray[default]==2.61.0",
         "tensorboard==2.22.0",
+        "pyyaml>=6",
     ],
     extras_require={"test": ["pytest>=8", "stable-baselines3==2.9.2", "moviepy==2.2.1"]},
     entry_points={

@@ -99,6 +99,7 @@ class TrainConfig:
     algorithm: str = "ppo"  # ppo | sac
     total_steps: int = 60_000_000  # environment decision steps
     stop_at_steps: int = 0  # >0: checkpoint and pause there (resume later with --resume)
+    budget_minutes: float = 0.0  # >0: the run ends after this much training wall time (or total_steps)
     seed: int = 1
     threads: int = 1
     env: EnvSettings = field(default_factory=EnvSettings)
@@ -282,3 +283,19 @@ def stage_command(root: str, name: str, resume: bool = False) -> list[str]:
         command += ["--init-from", f"{root}/{names[names.index(name) - 1]}/last.ckpt"]
     return command + overrides
 
+
+
+# The paper's ablations (Tables 1, 2 and S1): study -> configuration name -> overrides of the
+# study's profile (names as in the paper; ``python -m ds_mission.sweep --study NAME`` runs one).
+STUDIES: dict[str, dict[str, list[str]]] = {
+    "obs": {name: [f"env.observation_set={name}"] for name in ("E1", "E2", "E3", "E4", "G1", "E0", "E0'")},
+    "reward": {name: [f"env.reward={name}"] for name in ("rwd1", "rwd2", "rwd3", "rwd4")},
+    "arch": {
+        "512x512x512": ["network.actor_hidden=(512,512,512)", "network.critic_hidden=(512,512,512)"],
+        "512x512": ["network.actor_hidden=(512,512)", "network.critic_hidden=(512,512)"],
+        "256x256x256": ["network.actor_hidden=(256,256,256)", "network.critic_hidden=(256,256,256)"],
+        "512x512x512/1024x1024x1024": ["network.actor_hidden=(512,512,512)",
+                                       "network.critic_hidden=(1024,1024,1024)"],
+        "128x128": ["network.actor_hidden=(128,128)", "network.critic_hidden=(128,128)"],
+    },
+}

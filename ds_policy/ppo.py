@@ -179,8 +179,8 @@ def train_ppo(cfg: TrainConfig, run: TrainingRun, resume: dict[str, Any] | None,
     while not run.done:
         run.pause_if_asked(algorithm_state)
         t0 = time.time()
-        lr = agent.set_learning_rate(run.step / cfg.total_steps)
-        gamma, lam = agent.horizon(run.step / cfg.total_steps)
+        lr = agent.set_learning_rate(run.progress)
+        gamma, lam = agent.horizon(run.progress)
         buf_obs = torch.zeros((*shape, run.obs.shape[1]))
         buf_act = torch.zeros((*shape, 2))
         buf_logp, buf_val = torch.zeros(shape), torch.zeros(shape)

@@ -10,11 +10,12 @@ selection SR, the algorithm's losses), TensorBoard event files (``tb/``, the sam
 ``last.ckpt`` (everything needed to continue exactly: the algorithm's state, the env's
 ``state_dict()``, the last observation, the curriculum, counters, the torch RNG), ``best.pt``
 (the exported policy with the best deterministic success rate on the selection seeds),
-``snapshot_<step>.pt`` (exported at the fixed fractions ``snapshot_fractions`` of the run: the
-paper's Test SR averages such fixed late checkpoints), ``final.pt`` and ``summary.json``.
+``snapshot_<step>.pt`` (exported at the fixed fractions ``snapshot_fractions`` of the run, of
+its steps or of its wall-time budget ``budget_minutes``: the paper's Test SR averages such fixed
+late checkpoints), ``final.pt`` and ``summary.json``.
 
-Training SR (the paper's): the success rate of the training episodes that end while the step
-counter is in the last ``training_sr_fraction`` (a quarter) of ``total_steps``, counting only
+Training SR (the paper's): the success rate of the training episodes that end in the last
+``training_sr_fraction`` (a quarter) of the run (of ``total_steps``, or of the budget), counting only
 episodes drawn from the uniform part of the training distribution (not the weak-wind or
 psi_t-edge oversampling shares), with the curriculum's psi_t range of the moment.
 """
@@ -24,6 +25,7 @@ from __future__ import annotations
 import csv
 import json
 import signal
+import threading
 import time
 from collections import deque
 from pathlib import Path
@@ -52,6 +54,10 @@ class StopRequest:
         self.requested = False
 
     def install(self) -> None:
+        """Handle SIGINT and SIGTERM (only possible in the main thread; elsewhere, e.g. in a
+        worker thread, the process's own handling stays)."""
+        if threading.current_thread() is not threading.main_thread():
+            return
         for sig in (signal.SIGINT, signal.SIGTERM):
             signal.signal(sig, self._handle)
 
@@ -101,8 +107,7 @@ class TrainingRun:
         self.last_print = 0.0
         self.recent: deque[str] = deque(maxlen=2000)
         self.late = {"episodes": 0, "successes": 0}  # Training SR's episodes (see the module docstring)
-        self.snapshot_steps = sorted(int(round(f * config.total_steps)) for f in config.snapshot_fractions)
-        self.snapshots: list[str] = []
+        self.snapshots: list[str] = []  # file names, one per fraction of snapshot_fractions passed
         n = config.env.num_envs
         self._return, self._length = np.zeros(n), np.zeros(n, dtype=np.int64)
         self._window = {"returns": [], "lengths": [], "terms": {}, "decisions": 0}
@@ -143,8 +148,17 @@ class TrainingRun:
         return self.elapsed_before + time.time() - self.started
 
     @property
+    def progress(self) -> float:
+        """How much of the run is done, in [0, 1]: the share of ``total_steps``, or of
+        ``budget_minutes`` of wall time where that is further along."""
+        by_steps = self.step / self.cfg.total_steps
+        if self.cfg.budget_minutes > 0:
+            return max(by_steps, self.elapsed / (60.0 * self.cfg.budget_minutes))
+        return by_steps
+
+    @property
     def done(self) -> bool:
-        return self.step >= self.cfg.total_steps
+        return self.progress >= 1.0
 
     def record_step(self, reward: np.ndarray, info: dict[str, Any]) -> None:
         """Account one vector step: returns, lengths and reward terms for the log, and the
@@ -166,7 +180,7 @@ class TrainingRun:
         window["returns"].extend(self._return[mask].tolist())
         window["lengths"].extend(self._length[mask].tolist())
         self._return[mask], self._length[mask] = 0.0, 0
-        if self.step >= (1.0 - self.cfg.training_sr_fraction) * self.cfg.total_steps:
+        if self.progress >= 1.0 - self.cfg.training_sr_fraction:
             uniform = ~final["oversampled"][mask]
             self.late["episodes"] += int(uniform.sum())
             self.late["successes"] += int((outcomes[uniform] == "success").sum())
@@ -200,16 +214,15 @@ class TrainingRun:
         return self.evaluate_and_export(policy())
 
     def snapshot_if_due(self, policy: Callable[[], torch.nn.Module]) -> None:
-        """Export ``snapshot_<step>.pt`` when the run passes one of its fixed snapshot steps."""
-        due = [s for s in self.snapshot_steps if s <= self.step and s > self._last_snapshot_step()]
-        if not due:
+        """Export ``snapshot_<step>.pt`` when the run passes the next of its ``snapshot_fractions``
+        (of the steps, or of the wall-time budget)."""
+        fractions = sorted(self.cfg.snapshot_fractions)
+        passed = sum(1 for f in fractions if self.progress >= f - 1e-12)
+        if passed <= len(self.snapshots):
             return
         path = self.dir / f"snapshot_{self.step}.pt"
-        self.export(policy(), path, {"snapshot_of_step": due[-1]})
-        self.snapshots.append(path.name)
-
-    def _last_snapshot_step(self) -> int:
-        return int(self.snapshots[-1].removeprefix("snapshot_").removesuffix(".pt")) if self.snapshots else -1
+        self.export(policy(), path, {"snapshot_fraction": fractions[passed - 1]})
+        self.snapshots += [path.name] * (passed - len(self.snapshots))
 
     def checkpoint_if_due(self, algorithm_state: AlgorithmState) -> None:
         if self.step >= self.next_ckpt:

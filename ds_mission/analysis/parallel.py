@@ -126,13 +126,18 @@ def run_cells(
     return results  # type: ignore[return-value]
 
 
-def _start_ray(workers: int) -> Any:
-    """A local Ray instance on the loopback address, without dashboard (reused if running)."""
+def _start_ray(workers: int, address: str | None = None) -> Any:
+    """Ray, reused if running: with ``address``, the existing cluster there (joined as it is);
+    without, a local instance of ``workers`` CPUs on the loopback address, no dashboard. Tasks
+    run with one OpenMP/MKL thread."""
     import ray
 
     if not ray.is_initialized():
         os.environ.setdefault("RAY_USAGE_STATS_ENABLED", "0")
-        ray.init(include_dashboard=False, num_cpus=workers, _node_ip_address="127.0.0.1",
-                 runtime_env={"env_vars": {"OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}},
-                 logging_level="ERROR")
+        runtime_env = {"env_vars": {"OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}}
+        if address is not None:
+            ray.init(address=address, runtime_env=runtime_env, logging_level="ERROR")
+        else:
+            ray.init(include_dashboard=False, num_cpus=workers, _node_ip_address="127.0.0.1",
+                     runtime_env=runtime_env, logging_level="ERROR")
     return ray

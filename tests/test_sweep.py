@@ -1,0 +1,44 @@
+"""Ablation sweeps on local Ray: a study file of two tiny trials and one that fails."""
+
+import json
+
+from ds_mission.analysis.sweep import load_study, main
+
+TINY = ["total_steps=4096", "eval_every_steps=100000000", "snapshot_fractions=(0.5,1.0)", "env.max_decisions=40"]
+
+
+def test_two_trial_sweep_writes_the_table_resumes_and_reports_a_failure(tmp_path, capsys):
+    study = tmp_path / "mine.json"
+    study.write_text(json.dumps([
+        {"name": "E1", "overrides": TINY},
+        {"name": "E2", "overrides": [*TINY, "env.observation_set=E2"]},
+        {"name": "broken", "overrides": [*TINY, "env.observation_set=E9"]},
+    ]))
+    out = tmp_path / "sweep"
+    argv = ["--study", str(study), "--seeds", "1", "--budget-minutes", "5", "--profile", "tiny", "--episodes", "8",
+            "--workers", "2", "--out", str(out)]
+    assert main(argv) == 1  # one trial failed
+    data = json.loads((out / "ablations.json").read_text())
+    table = data["studies"]["mine"]
+    assert table["E1"]["status"] == ["ok"] and table["E2"]["status"] == ["ok"]
+    assert 0.0 <= table["E1"]["test_sr"][0] <= 1.0 and len(table["E1"]["policy_files"][0]) == 2
+    assert table["broken"]["status"] == ["failed"] and "observation_set" in table["broken"]["errors"][0]
+    assert data["budget"]["mine"]["minutes_per_trial"] == 5.0
+    report = (out / "report.md").read_text()
+    assert "| E1 | 1 |" in report and "broken" in report and (out / "curves_mine.png").stat().st_size > 0
+    done = {name: (out / "mine" / name / "seed1" / "result.json").stat().st_mtime_ns for name in ("E1", "E2")}
+    capsys.readouterr()
+    assert main(argv) == 1
+    assert "3 trials: 2 done before, 1 to run" in capsys.readouterr().out
+    assert done == {name: (out / "mine" / name / "seed1" / "result.json").stat().st_mtime_ns for name in done}
+
+
+def test_studies_and_bad_study_files(tmp_path, capsys):
+    name, configs = load_study("obs")
+    assert name == "obs" and set(configs) == {"E1", "E2", "E3", "E4", "G1", "E0", "E0'"}
+    assert set(load_study("arch")[1]) >= {"512x512x512", "512x512", "256x256x256"}
+    bad = tmp_path / "bad.yaml"
+    bad.write_text("- {overrides: [seed=1]}\n")
+    assert main(["--study", str(bad), "--budget-minutes", "1", "--out", str(tmp_path)]) == 2
+    assert "needs a 'name'" in capsys.readouterr().err
+    assert main(["--study", "nope", "--budget-minutes", "1", "--out", str(tmp_path)]) == 2
