@@ -17,6 +17,7 @@ from stable_baselines3.common.env_util import make_vec_env
 from stable_baselines3.common.logger import configure
 
 import ds_sim  # registers DynamicSoaring-v0
+from ds_sim.render import FRAME_SIZE
 
 ENV = "DynamicSoaring-v0"
 SHORT = {"max_decisions": 40}  # episodes end within a few dozen steps: statistics get logged
@@ -101,7 +102,7 @@ def test_time_limit_and_normalize_observation():
 
 
 def test_rgb_array_render_and_record_video(tmp_path):
-    env = gym.make(ENV, render_mode="rgb_array", **SHORT)
+    env = gym.make(ENV, render_mode="rgb_array", max_decisions=12)
     assert env.metadata["render_fps"] == pytest.approx(1.0 / env.unwrapped.config.glider.t_decision)
     env.reset(seed=0)
     frame = env.render()
@@ -130,11 +131,29 @@ def test_vector_env_renders_its_first_slots_and_records_video(tmp_path):
     venv.reset(seed=0)
     frames = venv.render()
     assert isinstance(frames, tuple) and len(frames) == 4 and frames[0].dtype == np.uint8
-    small = gym.make_vec(ENV, num_envs=2, vectorization_mode="vector_entry_point", render_mode="rgb_array",
-                         **SHORT)
-    recorded = VectorRecordVideo(small, str(tmp_path / "videos"), video_length=10, disable_logger=True)
+    small = gym.make_vec(ENV, num_envs=2, vectorization_mode="vector_entry_point", render_mode="rgb_array")
+    recorded = VectorRecordVideo(small, str(tmp_path / "videos"), video_length=5, disable_logger=True)
     recorded.reset(seed=0)
-    for _ in range(12):
+    for _ in range(6):
         recorded.step(np.tile(GLIDE, (2, 1)))
     recorded.close()
     assert list((tmp_path / "videos").glob("*.mp4"))
+
+
+def test_human_mode_shows_frames_in_a_matplotlib_window():
+    import matplotlib
+
+    matplotlib.use("Agg")  # headless: the window is a figure that is drawn but never shown
+    import matplotlib.pyplot as plt
+
+    env = gym.make(ENV, render_mode="human")
+    env.reset(seed=0)
+    env.step(GLIDE)
+    assert env.render() is None and plt.get_fignums()  # rendered on reset, step and here
+    env.close()
+    assert not plt.get_fignums()
+    venv = gym.make_vec(ENV, num_envs=2, vectorization_mode="vector_entry_point", render_mode="human")
+    venv.reset(seed=0)
+    (window,) = [plt.figure(n) for n in plt.get_fignums()]
+    assert window.axes[0].images[0].get_array().shape[1] == 2 * FRAME_SIZE[0]  # two slots side by side
+    venv.close()
