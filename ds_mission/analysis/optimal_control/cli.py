@@ -47,10 +47,18 @@ def _parser() -> argparse.ArgumentParser:
     env.add_argument("--workers", type=int, default=1, help="Ray workers (1: in this process)")
     env.add_argument("--policy-report", type=Path, default=None, help="an evaluation report.json to overlay")
     env.add_argument("--out", type=Path, required=True)
+    res = sub.add_parser("results", help="every committed result: envelopes, minimum wind, eta-epsilon, summary")
+    res.add_argument("--out", type=Path, required=True)
+    res.add_argument("--workers", type=int, default=1, help="Ray workers (1: in this process)")
+    res.add_argument("--policy", default="default", help="the RL policy flown for the boundary map")
+    res.add_argument("--policy-report", type=Path, default=Path("docs/results/report.json"),
+                     help="the policy's evaluation report (envelope, eta-epsilon)")
     return parser
 
 
 def _validate(args: argparse.Namespace) -> None:
+    if args.command == "results":
+        return
     winds = getattr(args, "w_ref", 0.0)
     for w in winds if isinstance(winds, list) else [winds]:
         WindCase(w, args.delta, args.z0, getattr(args, "psi_w", 90.0)).validate()
@@ -76,6 +84,8 @@ def run(argv: list[str] | None = None) -> int:
     started = time.perf_counter()
     if args.command == "envelope":
         return _envelope(args, started)
+    if args.command == "results":
+        return _results(args, started)
     settings = SolverSettings(intervals=args.intervals)
     if args.command == "cycle":
         result = solve_request(WindCase(args.w_ref, args.delta, args.z0, args.psi_w), args.psi_t, settings)
@@ -107,6 +117,19 @@ def _envelope(args: argparse.Namespace, started: float) -> int:
         print(f"w_ref {e['w_ref']:g} m/s: {len(e['points']) - len(e['failed_psi_t_deg'])}/{len(e['points'])} "
               f"points optimal; failed at psi_t = {e['failed_psi_t_deg']}")
     print(f"wrote {args.out / 'envelope.json'} and {args.out / 'envelope.png'} [{time.perf_counter() - started:.0f} s]")
+    return 0
+
+
+def _results(args: argparse.Namespace, started: float) -> int:
+    from ds_mission.analysis.optimal_control.results import solve_all
+
+    report = json.loads(args.policy_report.read_text()) if args.policy_report.exists() else None
+    args.out.mkdir(parents=True, exist_ok=True)
+    data = solve_all(args.out, args.workers, _printer(started), args.policy, report)
+    data["command"] = _command()
+    data["policy_report"] = str(args.policy_report)
+    write_json(args.out / "results.json", data)
+    print(f"wrote {args.out / 'results.json'} [{time.perf_counter() - started:.0f} s]")
     return 0
 
 

@@ -92,28 +92,38 @@ class SweepSettings:
 
 @dataclass(frozen=True)
 class TrackerSettings:
-    """The cycle-tracking controller.
+    """The cycle-tracking controller (``tracker.CycleTracker``).
 
-    Plans are solved with ``altitude_margin`` m above z_min (room for tracking errors) and
-    cached per mission on a grid of ``w_ref_step`` m/s, ``delta_step`` m, ``z0_step`` m and
-    ``psi_t_step_deg``; a new plan is made when the bearing to the target or the local wind
-    leaves its cell, or every ``replan_every_s`` seconds. The feedback is a periodic LQR on
-    (u, theta, psi, z) with state weights ``state_weights`` (per unit of m/s, rad, rad, m) and
-    control weights ``control_weights`` (per rad of bank, per unit of C_L); the cycle's phase
-    is re-synchronised every decision to the nearest point within ``phase_window`` of a
-    period ahead or behind. ``noise_model`` adds the environment's observation noise to what
-    the tracker senses (see docs/optimal-control.md).
+    Plans are solved on the mesh ``solver`` with ``altitude_margin`` m above z_min (room for
+    tracking errors) and airspeed at most ``airspeed_cap`` m/s, and cached on a grid of
+    ``w_ref_step`` m/s, ``delta_step`` m, ``z0_step`` m and ``psi_t_step_deg``; a new plan is
+    taken when the bearing to the target or the local wind leaves its cell. An entry onto the
+    cycle is planned at the start and whenever the bird's distance to the cycle (in units of
+    2 m/s, 0.1 rad, 0.3 rad, 0.5 m) exceeds ``reentry_distance``, at most every
+    ``reentry_every_s``. The feedback is LQR on (u, theta, psi, z) with state weights
+    ``state_weights`` (per (m/s)^2, rad^2, rad^2, m^2) and control weights ``control_weights``
+    (per rad^2 of bank, per unit C_L^2), periodic over ``riccati_periods`` periods on a cycle;
+    the cycle's phase is re-synchronised every decision to the nearest point within
+    ``phase_window`` of a period. A floor guard overrides the plan where z, extrapolated
+    ``guard_horizon_s`` ahead, falls below z_min + ``guard_height`` (wings within
+    ``guard_bank_deg`` of level, largest lift within the load limit). ``noise_model`` adds the
+    environment's observation noise to what the tracker senses (docs/optimal-control.md).
     """
 
     altitude_margin: float = 1.0
+    airspeed_cap: float = 22.0
     w_ref_step: float = 0.5
     delta_step: float = 0.05
     z0_step: float = 0.25
-    psi_t_step_deg: float = 5.0
-    replan_every_s: float = 30.0
+    psi_t_step_deg: float = 10.0
+    reentry_distance: float = 3.0
+    reentry_every_s: float = 3.0
     state_weights: tuple[float, float, float, float] = (1.0, 20.0, 5.0, 2.0)
     control_weights: tuple[float, float] = (2.0, 20.0)
     phase_window: float = 0.25
     riccati_periods: int = 6
+    guard_horizon_s: float = 0.5
+    guard_height: float = 0.5
+    guard_bank_deg: float = 20.0
     noise_model: bool = True
-    solver: SolverSettings = SolverSettings(intervals=30)
+    solver: SolverSettings = SolverSettings(intervals=60)

@@ -189,9 +189,11 @@ def solve_cycle(
 
 
 def _solve(nlp: CollocationNLP, wind: WindCase, psi_t_deg: float, x0: np.ndarray,
-           w_bounds: tuple[float, float], weights: tuple[float, float], climb: float = 0.0) -> Cycle:
+           w_bounds: tuple[float, float], weights: tuple[float, float], climb: float = 0.0,
+           ends: tuple[float, ...] = (0.0,) * 9) -> Cycle:
+    """One IPOPT solve; ``ends`` are the entry NLP's start, goal and goal speed."""
     lbx, ubx = nlp.bounds(w_bounds)
-    params = [wind.delta, wind.z0, math.radians(wind.psi_w_deg), math.radians(psi_t_deg), *weights, climb]
+    params = [wind.delta, wind.z0, math.radians(wind.psi_w_deg), math.radians(psi_t_deg), *weights, climb, *ends]
     started = time.perf_counter()
     sol = nlp.solver(x0=np.clip(x0, lbx, ubx), p=params, lbx=lbx, ubx=ubx, lbg=nlp.lbg, ubg=nlp.ubg)
     elapsed = time.perf_counter() - started
@@ -369,3 +371,45 @@ def consistent(cycle: Cycle, config: EnvConfig, tolerance: tuple[float, float, f
     ``tolerance`` (m/s, rad, m): the collocation solution is one that ``ds_sim`` flies."""
     error = np.abs(interval_defects(cycle, config)[[0, 1, 5]])
     return bool(np.isfinite(error).all() and (error.max(axis=1) <= np.asarray(tolerance)).all())
+
+
+def rotated_vector(nlp: CollocationNLP, cycle: Cycle, k: int) -> np.ndarray:
+    """The cycle's NLP vector started k intervals later (one period, positions from 0 again)."""
+    lay = nlp.layout
+    n, d = lay.intervals, lay.degree
+    vector = cycle.vector.copy()
+    ends = vector[lay.ends].reshape(n + 1, 6).T
+    inner = vector[lay.inner].reshape(n, d, 6).transpose(2, 0, 1)
+    controls = vector[lay.controls].reshape(n, 2).T
+    step = ends[:, n] - ends[:, 0]  # what one period adds (x, y, psi turns; 0 for u, theta, z)
+    order = (np.arange(n + 1) + k) % n
+    wrapped = (np.arange(n + 1) + k) >= n
+    new_ends = ends[:, order] + np.outer(step, wrapped)
+    new_ends[:, n] = new_ends[:, 0] + step
+    inner_order, inner_wrapped = order[:n], wrapped[:n]
+    new_inner = inner[:, inner_order] + step[:, None, None] * inner_wrapped[None, :, None]
+    origin = new_ends[:, 0].copy()
+    origin[[0, 1, 2, 5]] = 0.0
+    new_ends -= origin[:, None]
+    new_inner -= origin[:, None, None]
+    vector[lay.ends] = new_ends.T.ravel()
+    vector[lay.inner] = new_inner.transpose(1, 2, 0).reshape(-1)
+    vector[lay.controls] = controls[:, order[:n]].T.ravel()
+    return vector
+
+
+def solve_entry(start: np.ndarray, cycle: Cycle, k: int, settings: SolverSettings = SolverSettings(),
+                config: EnvConfig = EnvConfig()) -> Cycle:
+    """The fastest way from ``start`` = (u, theta, psi, z) into ``cycle`` at the start of its
+    interval k: a trajectory of free duration H (``period_s``) ending on that point of the cycle
+    (heading unwrapped to the one nearest the start's), maximising the progress along the
+    cycle's travel direction less what the cycle makes in H. Warm-started from the cycle
+    itself begun at interval k; ``settings`` must be the cycle's. Frames as the cycle's."""
+    nlp = cached_nlp(config, settings, cycle.turns, entry=True)
+    x0 = rotated_vector(nlp, cycle, k)
+    goal = cycle.interval_states[:, k]
+    goal_psi = start[2] + math.remainder(goal[2] - start[2], 2 * math.pi)
+    x0[nlp.layout.w_ref] = cycle.wind.w_ref
+    ends = (*start, goal[0], goal[1], goal_psi, goal[5], cycle.travel_speed)
+    w = cycle.wind.w_ref
+    return _solve(nlp, cycle.wind, cycle.psi_t_deg, x0, (w, w), (0.0, 0.0), 0.0, ends)

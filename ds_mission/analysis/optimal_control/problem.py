@@ -39,7 +39,9 @@ ca.GlobalOptions.setNumpyMode(-1)
 
 STATE_SCALE = np.array([10.0, 1.0, 1.0, 100.0, 100.0, 5.0])  # u, theta, psi, x, y, z
 PERIOD_SCALE = 10.0  # s
-PARAMETERS = ("delta", "z0", "psi_w", "psi_t", "w_weight", "v_weight", "climb")
+PARAMETERS = ("delta", "z0", "psi_w", "psi_t", "w_weight", "v_weight", "climb",
+              "start_u", "start_theta", "start_psi", "start_z", "goal_u", "goal_theta", "goal_psi", "goal_z",
+              "goal_speed")
 
 
 def state_derivative_expr(state, controls, w_ref, delta, z0, psi_w, config: EnvConfig):
@@ -111,6 +113,7 @@ class CollocationNLP:
     config: EnvConfig
     settings: SolverSettings
     turns: int
+    entry: bool
 
     def bounds(self, w_ref: tuple[float, float]) -> tuple[np.ndarray, np.ndarray]:
         """Variable bounds with w_ref in ``w_ref`` (equal ends fix it)."""
@@ -136,8 +139,9 @@ def collocation_coefficients(degree: int) -> tuple[np.ndarray, np.ndarray, np.nd
     return tau, C, D
 
 
-def build_nlp(config: EnvConfig, settings: SolverSettings, turns: int) -> CollocationNLP:
-    """The NLP of the module docstring for ``turns`` full turns of psi per period."""
+def build_nlp(config: EnvConfig, settings: SolverSettings, turns: int, entry: bool = False) -> CollocationNLP:
+    """The NLP of the module docstring for ``turns`` full turns of psi per period (or the entry
+    NLP)."""
     settings.validate()
     n, d = settings.intervals, settings.degree
     lay = Layout(n, d)
@@ -146,7 +150,8 @@ def build_nlp(config: EnvConfig, settings: SolverSettings, turns: int) -> Colloc
     glider, scale = config.glider, ca.DM(STATE_SCALE)
     w = ca.SX.sym("w", lay.size)
     p = ca.SX.sym("p", len(PARAMETERS))
-    delta, z0, psi_w, psi_t, w_weight, v_weight, climb = (p[i] for i in range(len(PARAMETERS)))
+    par = {name: p[i] for i, name in enumerate(PARAMETERS)}
+    delta, z0, psi_w = par["delta"], par["z0"], par["psi_w"]
     ends = ca.reshape(w[lay.ends], 6, n + 1)
     inner = ca.reshape(w[lay.inner], 6, n * d)
     controls = ca.reshape(w[lay.controls], 2, n)
@@ -166,22 +171,28 @@ def build_nlp(config: EnvConfig, settings: SolverSettings, turns: int) -> Colloc
         for r in range(d + 1):
             g_load.append(load_factor(points[r] * scale, controls[1, k], glider) - load_limit)
     first, last = ends[:, 0] * scale, ends[:, n] * scale
-    g_periodic = ca.vertcat(last[0] - first[0], last[1] - first[1], last[2] - first[2] - 2 * math.pi * turns,
-                            last[5] - first[5] - climb)
-    heading = psi_w + psi_t
-    travel_speed = ((last[3] - first[3]) * ca.cos(heading) + (last[4] - first[4]) * ca.sin(heading)) / period
-    g = ca.vertcat(*g_dyn, g_periodic, *g_load)
-    objective = w_weight * w_ref - v_weight * travel_speed
+    heading = psi_w + par["psi_t"]
+    progress = (last[3] - first[3]) * ca.cos(heading) + (last[4] - first[4]) * ca.sin(heading)
+    if entry:
+        g_ends = ca.vertcat(*(first[i] - par[f"start_{name}"] for i, name in ((0, "u"), (1, "theta"), (2, "psi"), (5, "z"))),
+                            *(last[i] - par[f"goal_{name}"] for i, name in ((0, "u"), (1, "theta"), (2, "psi"), (5, "z"))))
+        objective = (par["goal_speed"] * period - progress) / (par["goal_speed"] + 1.0)
+    else:
+        g_ends = ca.vertcat(last[0] - first[0], last[1] - first[1], last[2] - first[2] - 2 * math.pi * turns,
+                            last[5] - first[5] - par["climb"])
+        objective = par["w_weight"] * w_ref - par["v_weight"] * progress / period
+    g = ca.vertcat(*g_dyn, g_ends, *g_load)
     solver = ca.nlpsol("cycle", "ipopt", {"x": w, "p": p, "f": objective, "g": g}, settings.ipopt_options())
-    lbx, ubx = _variable_bounds(lay, config, settings)
-    n_eq = sum(int(e.numel()) for e in g_dyn) + 4
+    lbx, ubx = _variable_bounds(lay, config, settings, gauge_phase=not entry)
+    n_eq = sum(int(e.numel()) for e in g_dyn) + int(g_ends.numel())
     n_load = len(g_load)
     lbg = np.concatenate([np.zeros(n_eq), np.full(n_load, -np.inf)])
     ubg = np.zeros(n_eq + n_load)
-    return CollocationNLP(solver, lay, tau, lbx, ubx, lbg, ubg, config, settings, turns)
+    return CollocationNLP(solver, lay, tau, lbx, ubx, lbg, ubg, config, settings, turns, entry)
 
 
-def _variable_bounds(lay: Layout, config: EnvConfig, settings: SolverSettings) -> tuple[np.ndarray, np.ndarray]:
+def _variable_bounds(lay: Layout, config: EnvConfig, settings: SolverSettings, gauge_phase: bool
+                     ) -> tuple[np.ndarray, np.ndarray]:
     glider = config.glider
     theta_limit = math.radians(settings.theta_limit_deg)
     low = np.array([settings.airspeed_bounds[0], -theta_limit, -np.inf, -np.inf, -np.inf,
@@ -197,12 +208,12 @@ def _variable_bounds(lay: Layout, config: EnvConfig, settings: SolverSettings) -
     ubx[lay.controls] = np.tile([bank, glider.cl_max], lay.intervals)
     lbx[lay.period], ubx[lay.period] = np.array(settings.period_bounds_s) / PERIOD_SCALE
     lbx[lay.w_ref], ubx[lay.w_ref] = settings.min_wind_bounds
-    for i in (1, 3, 4):  # theta(0) = 0 (phase), x(0) = y(0) = 0 (position)
+    for i in (1, 3, 4) if gauge_phase else (3, 4):  # theta(0) = 0 (phase), x(0) = y(0) = 0 (position)
         lbx[i] = ubx[i] = 0.0
     return lbx, ubx
 
 
 @lru_cache(maxsize=8)
-def cached_nlp(config: EnvConfig, settings: SolverSettings, turns: int) -> CollocationNLP:
-    """:func:`build_nlp`, built once per process for each (config, settings, turns)."""
-    return build_nlp(config, settings, turns)
+def cached_nlp(config: EnvConfig, settings: SolverSettings, turns: int, entry: bool = False) -> CollocationNLP:
+    """:func:`build_nlp`, built once per process for each (config, settings, turns, entry)."""
+    return build_nlp(config, settings, turns, entry)

@@ -77,7 +77,7 @@ def run_tasks(fn: Callable[..., Any], tasks: list[tuple], workers: int, progress
         progress(f"[{name}] {finished}/{len(tasks)} chains done [{time.perf_counter() - started:.0f} s]")
 
     if workers > 1:
-        from ds_mission.parallel import _start_ray
+        from ds_mission.analysis.parallel import _start_ray
 
         ray = _start_ray(workers)
         remote = ray.remote(num_cpus=1)(fn)

@@ -1,0 +1,129 @@
+"""The committed optimal-control results (docs/results/optimal_control/): envelopes, minimum
+wind, the eta-epsilon trade-off, and the numbers of the summary.
+
+    python -m ds_mission.optimal_control results --out docs/results/optimal_control --workers 2
+
+Each part writes a JSON (every number, failed solves listed) and a PNG (converged solves only).
+The policy's side comes from the evaluation report (``--policy-report``, the generalization
+suite's ``envelope`` and ``eta_epsilon``) and, for the success map along the minimum-wind
+boundary, from flying the policy at low winds (``boundary_map``).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Callable
+
+import numpy as np
+
+from ds_mission.analysis.optimal_control.config import SolverSettings, SweepSettings
+from ds_mission.analysis.optimal_control.cycles import WindCase, solve_cycle
+from ds_mission.analysis.optimal_control.metrics import efficiencies, max_load_factor
+from ds_mission.analysis.optimal_control.sweeps import envelopes, min_wind_curve, run_tasks
+from ds_sim.config import EnvConfig, GliderParams, make_config
+
+Progress = Callable[[str], None]
+
+
+def thin_shear_min_wind(glider: GliderParams = GliderParams()) -> float:
+    """Bousquet et al.'s thin-shear minimum wind W* = 3^(3/4) v_c / (sqrt(2) max(C_L^1.5 / C_D))
+    in m/s, the maximum taken over the glider's C_L range (reference card)."""
+    cl = np.linspace(max(glider.cl_min, 1e-3), glider.cl_max, 2001)
+    ratio = cl**1.5 / (glider.cd0 + glider.induced_drag_k * cl**2)
+    return 3 ** 0.75 * glider.v_c / (math.sqrt(2.0) * float(ratio.max()))
+
+
+@dataclass(frozen=True)
+class TradeOffSettings:
+    """The optimal side of Fig. 5 D-F: cycles of largest travel speed for every (w_ref, psi_t,
+    climb): climb (m per period) > 0 stores energy (eta > 1), < 0 spends it (eta < 1)."""
+
+    w_refs: tuple[float, ...] = (6.0, 10.0, 14.0, 18.0)
+    psi_ts_deg: tuple[float, ...] = (60.0, 75.0, 90.0, 105.0, 120.0)
+    climbs: tuple[float, ...] = (0.0, 0.5, 1.0, 1.5, -0.5, -1.0, -1.5, -2.0)
+    delta: float = 0.8
+    z0: float = 4.0
+
+
+def trade_off_chain(w_ref: float, psi_t: float, t: TradeOffSettings, settings: SolverSettings,
+                    config: EnvConfig) -> list[dict[str, Any]]:
+    """(eta, epsilon) of the cycles of one (w_ref, psi_t) over ``t.climbs`` in order, each
+    warm-started from the previous converged one (the climb-0 cycle for a change of sign)."""
+    wind = WindCase(w_ref, t.delta, t.z0)
+    out, level = [], None
+    warm = None
+    for climb in t.climbs:
+        if climb < 0 <= (out[-1]["climb_m"] if out else 0):
+            warm = level
+        cycle = solve_cycle(wind, psi_t, settings, config, warm, climb=climb)
+        row: dict[str, Any] = {"w_ref": w_ref, "psi_t_deg": psi_t, "climb_m": climb, "status": cycle.status,
+                               "solver": cycle.solver_status}
+        if cycle.ok:
+            eta, eps = efficiencies(cycle, config)
+            row.update(eta=eta, epsilon=eps, travel_speed=cycle.travel_speed, period_s=cycle.period_s,
+                       max_load_factor=max_load_factor(cycle, config))
+            warm = cycle
+            level = cycle if climb == 0 else level
+        out.append(row)
+    return out
+
+
+def trade_off(t: TradeOffSettings, settings: SolverSettings, config: EnvConfig, workers: int,
+              progress: Progress) -> list[dict[str, Any]]:
+    tasks = [(w, p, t, settings, config) for w in t.w_refs for p in t.psi_ts_deg]
+    return [row for part in run_tasks(trade_off_chain, tasks, workers, progress, "eta-epsilon") for row in part]
+
+
+@dataclass(frozen=True)
+class BoundarySettings:
+    """The policy's success rate on a (w_ref, delta) grid that reaches below the training range
+    (psi_t ~ U[0, 180] deg, z0 ~ U[3, 6] delta), ``episodes`` per cell."""
+
+    w_refs: tuple[float, ...] = (2.0, 3.0, 4.0, 5.0, 6.0, 7.0, 8.0)
+    deltas: tuple[float, ...] = (0.55, 0.7, 0.85, 1.0, 1.17)
+    episodes: int = 100
+    seed: int = 0
+
+
+def boundary_map(policy: str, b: BoundarySettings, progress: Progress) -> dict[str, Any]:
+    """Fly the policy on every cell of ``b`` (in this process) and return the success map."""
+    from ds_mission.analysis.evaluation import evaluation_config, resolve_policy
+    from ds_sim.rollout import run_batch
+
+    handle = resolve_policy(policy)
+    rate = np.zeros((len(b.w_refs), len(b.deltas)))
+    for i, w in enumerate(b.w_refs):
+        for j, d in enumerate(b.deltas):
+            config = make_config(evaluation_config(handle), w_ref_range=(w, w), delta_range=(d, d))
+            episodes = run_batch(handle.act, config, list(range(b.seed, b.seed + b.episodes))).episodes
+            rate[i, j] = float(episodes.is_("success").mean())
+        progress(f"[boundary] w_ref {w:g} m/s: success {np.round(rate[i], 2).tolist()} over delta {list(b.deltas)}")
+    return {"policy": policy, "w_ref": list(b.w_refs), "delta": list(b.deltas), "episodes_per_cell": b.episodes,
+            "success_rate": rate.tolist()}
+
+
+def solve_all(out: Path, workers: int, progress: Progress, policy: str, policy_report: dict[str, Any] | None,
+              sweep: SweepSettings = SweepSettings(), settings: SolverSettings = SolverSettings(),
+              config: EnvConfig = EnvConfig()) -> dict[str, Any]:
+    """Every optimal-control result; figures into ``out``; returns the JSON-ready numbers."""
+    from ds_mission.analysis.optimal_control import figures
+
+    sweep = SweepSettings(**{**sweep.__dict__, "workers": workers})
+    generalization = (policy_report or {}).get("suites", {}).get("generalization", {})
+    env = [e.to_json() for e in envelopes(sweep, settings, config, progress)]
+    figures.envelope_polar(env, generalization.get("envelope"), out / "envelope.png")
+    curve = [m.to_json() for m in min_wind_curve(sweep, settings, config, progress)]
+    for row in curve:
+        row["cycle"] = {k: row["cycle"][k] for k in ("status", "w_ref", "period_s", "turns", "solver")}
+    boundary = boundary_map(policy, BoundarySettings(), progress)
+    theory = thin_shear_min_wind(config.glider)
+    low = config.scenario.w_ref_range[0]
+    figures.min_wind_curve(curve, theory, low, out / "min_wind.png", boundary)
+    rows = trade_off(TradeOffSettings(), settings, config, workers, progress)
+    figures.eta_epsilon([r for r in rows if r["status"] == "optimal"], generalization.get("eta_epsilon"),
+                        out / "eta_epsilon.png")
+    return {"envelopes": env, "min_wind": {"z0": sweep.min_wind_z0, "curve": curve, "thin_shear_theory": theory,
+                                           "training_range_low": low, "policy_boundary_map": boundary},
+            "eta_epsilon": rows, "solver_settings": settings.to_dict()}
