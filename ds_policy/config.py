@@ -10,7 +10,7 @@ from __future__ import annotations
 from dataclasses import asdict, dataclass, field, fields, replace
 from typing import Any
 
-from ds_sim.config import EnvConfig, make_config
+from ds_sim.config import EnvConfig, RewardWeights, make_config
 
 
 @dataclass(frozen=True)
@@ -26,6 +26,11 @@ class EnvSettings:
     weak_wind_range: tuple[float, float] = (6.0, 10.0)
     psi_t_edge_fraction: float = 0.3  # share of episodes at the ends of the psi_t range
     psi_t_edge_width: float = 0.3
+    # reward weights of the harvest and progress terms (ds_sim.config.RewardWeights); on the
+    # shipped policy's flights the harvest term at xi_edot = 0.02 is ~1/270 of the progress term
+    # (scripts/reward_terms.py), at 5.0 about equal
+    xi_edot: float = 0.02
+    xi_v: float = 0.05
 
 
 @dataclass(frozen=True)
@@ -191,13 +196,18 @@ def training_env_config(settings: EnvSettings, psi_t_range: tuple[float, float])
         weak_wind_range=settings.weak_wind_range,
         psi_t_edge_fraction=settings.psi_t_edge_fraction,
         psi_t_edge_width=settings.psi_t_edge_width,
+        weights=_weights(settings),
     )
 
 
 def test_env_config(settings: EnvSettings) -> EnvConfig:
     """The paper's test distribution for the trained observation set and reward."""
     return make_config(observation_set=settings.observation_set, reward=settings.reward,
-                       z_min=settings.z_min, max_decisions=settings.max_decisions)
+                       z_min=settings.z_min, max_decisions=settings.max_decisions, weights=_weights(settings))
+
+
+def _weights(settings: EnvSettings) -> RewardWeights:
+    return replace(RewardWeights(), xi_edot=settings.xi_edot, xi_v=settings.xi_v)
 
 
 def _coerce(template: Any, text: str) -> Any:
@@ -289,7 +299,10 @@ def stage_command(root: str, name: str, resume: bool = False) -> list[str]:
 # study's profile (names as in the paper; ``python -m ds_mission.sweep --study NAME`` runs one).
 STUDIES: dict[str, dict[str, list[str]]] = {
     "obs": {name: [f"env.observation_set={name}"] for name in ("E1", "E2", "E3", "E4", "G1", "E0", "E0'")},
-    "reward": {name: [f"env.reward={name}"] for name in ("rwd1", "rwd2", "rwd3", "rwd4")},
+    # xi_edot = 5 makes the harvest term as large as the progress term (docs/training.md); the
+    # project's first weight (0.02) is kept as rwd1_xi0.02, where Rwd.1 is nearly Rwd.2
+    "reward": {**{name: [f"env.reward={name}", "env.xi_edot=5"] for name in ("rwd1", "rwd2", "rwd3", "rwd4")},
+               "rwd1_xi0.02": ["env.reward=rwd1", "env.xi_edot=0.02"]},
     "arch": {
         "512x512x512": ["network.actor_hidden=(512,512,512)", "network.critic_hidden=(512,512,512)"],
         "512x512": ["network.actor_hidden=(512,512)", "network.critic_hidden=(512,512)"],

@@ -169,11 +169,14 @@ def run_batch(
     record: bool = False,
     progress: Progress | None = None,
     progress_every: int = 500,
+    observer: Callable[[np.ndarray, dict[str, Any]], None] | None = None,
 ) -> Evaluation:
     """Fly ``len(seeds)`` episodes together, each once to its end (see the module docstring).
 
     ``reset_options`` (the env's reset options, e.g. ``{"target_distance": 800.0}``) are applied
     to every slot. Returns the episode summaries and, with ``record``, the trajectories.
+    ``observer(index, result)``, if given, sees every decision's ``SoaringBatch.step`` result
+    with the slots ``index`` that flew it (e.g. to collect reward terms).
     """
     start = time.perf_counter()
     n = len(seeds)
@@ -212,6 +215,8 @@ def run_batch(
         actions = np.zeros((n, 2))
         actions[index] = query(policy, batch, index)
         result = batch.step(actions)
+        if observer is not None:
+            observer(index, result)
         if record:
             point = _points(info, index)
             point["bank"] = batch.episodes.bank[index].astype(np.float32)
