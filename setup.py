@@ -18,6 +18,7 @@ setup(
     ],
     install_requires=[
         "numpy>=1.26",
+        "tqdm>=4.66",
         "scipy>=1.11",
         "matplotlib>=3.8",
         "gymnasium==1.4.0",

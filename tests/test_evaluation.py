@@ -173,3 +173,13 @@ def test_cli_takes_run_directories_for_their_snapshots(tmp_path, capsys):
     (tmp_path / "empty").mkdir()
     assert main(["--policy", str(tmp_path / "empty"), "--suite", "test", "--out", str(out)]) == 2
     assert "no snapshot_*.pt" in capsys.readouterr().err
+
+
+def test_cell_runner_bar_over_chunks_keeps_the_progress_lines(capsys):
+    lines: list[str] = []
+    cells = [Cell(f"cell {s}", make_config(max_decisions=5), 4, s) for s in (0, 1)]
+    run_cells(STEER, cells, batch_size=2, progress=lines.append, name="bar", bar=True)
+    assert [line.split()[:3] for line in lines] == [["[bar]", "1/2", "cell"], ["[bar]", "2/2", "cell"]]
+    assert "4/4" in capsys.readouterr().err  # the bar counted the four chunks on stderr
+    run_cells(STEER, cells[:1], batch_size=2, progress=lines.append)  # stderr is no terminal here: no bar
+    assert capsys.readouterr().err == ""

@@ -9,16 +9,21 @@ chunk results are concatenated (an ``"episode"`` array is shifted to the cell's 
 
 ``workers > 1`` starts Ray locally: ``ray.init(include_dashboard=False, num_cpus=workers)``
 on the loopback address, one CPU and one torch thread per task.
+
+Progress: a line per finished cell through ``progress``; when stderr is a terminal, also a tqdm
+bar over the chunks there (the lines print above it).
 """
 
 from __future__ import annotations
 
 import os
+import sys
 import time
 from dataclasses import dataclass, field
 from typing import Any, Callable
 
 import numpy as np
+from tqdm import tqdm
 
 from ds_mission.analysis.evaluation import PolicySpec, resolve_policy
 from ds_sim.rollout import Episodes, Evaluation, Progress, run_batch
@@ -95,34 +100,42 @@ def run_cells(
     torch_threads: int = 1,
     progress: Progress | None = None,
     name: str = "cells",
+    bar: bool | None = None,
 ) -> list[CellResult]:
     """Evaluate every cell; results in the order of ``cells``. A plain callable policy runs in
-    this process whatever ``workers`` says (it cannot be shipped to Ray workers by path)."""
+    this process whatever ``workers`` says (it cannot be shipped to Ray workers by path).
+    With ``progress``, a tqdm bar over the chunks on stderr when ``bar`` (None: when stderr is a
+    terminal)."""
     chunks = _chunks(cells, batch_size)
     per_cell: list[list[CellResult | None]] = [[None] * -(-cell.episodes // batch_size) for cell in cells]
     results: list[CellResult | None] = [None] * len(cells)
     started = time.perf_counter()
+    show_bar = progress is not None and (sys.stderr.isatty() if bar is None else bar)
+    chunk_bar = tqdm(total=len(chunks), desc=name, unit="chunk", file=sys.stderr, leave=False, disable=not show_bar)
 
     def finish(c: int, lo: int, part: CellResult) -> None:
         per_cell[c][lo // batch_size] = part
+        chunk_bar.update(1)
         if all(p is not None for p in per_cell[c]):
             results[c] = _merge(cells[c], per_cell[c])  # type: ignore[arg-type]
             if progress is not None:
                 done = sum(r is not None for r in results)
-                progress(f"[{name}] {done}/{len(cells)} {_describe(results[c])} "  # type: ignore[arg-type]
-                         f"[{time.perf_counter() - started:.0f} s]")
+                with chunk_bar.external_write_mode():
+                    progress(f"[{name}] {done}/{len(cells)} {_describe(results[c])} "  # type: ignore[arg-type]
+                             f"[{time.perf_counter() - started:.0f} s]")
 
-    if workers > 1 and isinstance(policy, (str, os.PathLike)):
-        ray = _start_ray(workers)
-        remote = ray.remote(num_cpus=1)(run_chunk)
-        pending = {remote.remote(str(policy), cells[c], lo, hi, 1): (c, lo) for c, lo, hi in chunks}
-        while pending:
-            ready, _ = ray.wait(list(pending), num_returns=1)
-            c, lo = pending.pop(ready[0])
-            finish(c, lo, ray.get(ready[0]))
-    else:
-        for c, lo, hi in chunks:
-            finish(c, lo, run_chunk(policy, cells[c], lo, hi, torch_threads))
+    with chunk_bar:
+        if workers > 1 and isinstance(policy, (str, os.PathLike)):
+            ray = _start_ray(workers)
+            remote = ray.remote(num_cpus=1)(run_chunk)
+            pending = {remote.remote(str(policy), cells[c], lo, hi, 1): (c, lo) for c, lo, hi in chunks}
+            while pending:
+                ready, _ = ray.wait(list(pending), num_returns=1)
+                c, lo = pending.pop(ready[0])
+                finish(c, lo, ray.get(ready[0]))
+        else:
+            for c, lo, hi in chunks:
+                finish(c, lo, run_chunk(policy, cells[c], lo, hi, torch_threads))
     return results  # type: ignore[return-value]
 
 
