@@ -4,6 +4,7 @@ temporary policy file on load, so that anything that takes a policy file also ta
 from __future__ import annotations
 
 import tempfile
+from dataclasses import replace
 from pathlib import Path
 
 import torch
@@ -23,7 +24,7 @@ def export_checkpoint(path: Path) -> Path:
         if payload.get("algorithm") != "ppo":
             raise PolicyFileError(f"{path}: training checkpoints of {payload.get('algorithm')!r} cannot be exported "
                                   "here (only ppo); export it with ds_policy.train")
-        train_cfg = config_from_dict(payload["config"])
+        train_cfg = replace(config_from_dict(payload["config"]), device="cpu")  # exported for the CPU
         env_cfg = test_env_config(train_cfg.env)
         spec = observation_spec(env_cfg)
         agent = PPOAgent(spec.size, train_cfg)

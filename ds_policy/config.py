@@ -107,6 +107,7 @@ class TrainConfig:
     budget_minutes: float = 0.0  # >0: the run ends after this much training wall time (or total_steps)
     seed: int = 1
     threads: int = 1
+    device: str = "auto"  # networks and updates: auto (CUDA when available) | cpu | cuda[:N]; the simulator is on the CPU
     env: EnvSettings = field(default_factory=EnvSettings)
     curriculum: CurriculumConfig = field(default_factory=CurriculumConfig)
     network: NetworkConfig = field(default_factory=NetworkConfig)

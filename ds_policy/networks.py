@@ -1,7 +1,8 @@
 """Neural networks: MLPs, the observation normaliser, the actors and critics, the export module.
 
 All networks are float32 over the float64 simulator. Actions live in [-1, 1]^2 (the env's
-action space); observations are the env's scaled observations.
+action space); observations are the env's scaled observations. Training may put the networks on
+a CUDA device (:func:`resolve_device`); exported modules are always CPU copies.
 """
 
 from __future__ import annotations
@@ -14,6 +15,20 @@ from torch import nn
 from ds_policy.config import NetworkConfig
 
 LOG_STD_MAX = 1.0
+
+
+def resolve_device(name: str) -> torch.device:
+    """``"auto"`` (CUDA when available, else the CPU), ``"cpu"`` or ``"cuda"`` (``"cuda:N"``) as a
+    torch device; CUDA asked for where there is none raises ``ValueError``."""
+    if name == "auto":
+        return torch.device("cuda" if torch.cuda.is_available() else "cpu")
+    if name == "cpu":
+        return torch.device("cpu")
+    if name.startswith("cuda"):
+        if not torch.cuda.is_available():
+            raise ValueError(f"device {name!r} asked for, but this torch ({torch.__version__}) sees no CUDA device")
+        return torch.device(name)
+    raise ValueError(f"device must be auto, cpu or cuda[:N], got {name!r}")
 
 
 def mlp(sizes: list[int], activation: str, out_gain: float = 1.0) -> nn.Sequential:

@@ -20,7 +20,7 @@ import torch
 from torch import nn
 
 from ds_policy.config import PPOConfig, TrainConfig
-from ds_policy.networks import DeterministicPolicy, GaussianActor, RunningNormalizer, mlp
+from ds_policy.networks import DeterministicPolicy, GaussianActor, RunningNormalizer, mlp, resolve_device
 from ds_policy.run import TrainingRun
 
 
@@ -65,9 +65,10 @@ class PPOAgent:
     def __init__(self, obs_size: int, config: TrainConfig) -> None:
         self.cfg: PPOConfig = config.ppo
         net = config.network
-        self.normalizer = RunningNormalizer(obs_size)
-        self.actor = GaussianActor(obs_size, net)
-        self.critic = mlp([obs_size, *net.critic_hidden, 1], net.activation)
+        self.device = resolve_device(config.device)
+        self.normalizer = RunningNormalizer(obs_size).to(self.device)
+        self.actor = GaussianActor(obs_size, net).to(self.device)
+        self.critic = mlp([obs_size, *net.critic_hidden, 1], net.activation).to(self.device)
         self.optimizer = torch.optim.Adam([*self.actor.parameters(), *self.critic.parameters()],
                                           lr=self.cfg.learning_rate, eps=1e-5)
         self.return_scaler = ReturnScaler(config.env.num_envs, self.cfg.gamma)
@@ -75,7 +76,7 @@ class PPOAgent:
     @torch.no_grad()
     def act(self, obs: np.ndarray) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor]:
         """Normalised obs, sampled action, its log-prob and the value estimate for a raw obs batch."""
-        raw = torch.from_numpy(obs)
+        raw = torch.from_numpy(obs).to(self.device)
         self.normalizer.update(raw)
         norm = self.normalizer(raw)
         dist = self.actor.distribution(norm)
@@ -84,7 +85,7 @@ class PPOAgent:
 
     @torch.no_grad()
     def value(self, obs: np.ndarray) -> np.ndarray:
-        return self.critic(self.normalizer(torch.from_numpy(obs))).squeeze(-1).numpy()
+        return self.critic(self.normalizer(torch.from_numpy(obs).to(self.device))).squeeze(-1).cpu().numpy()
 
     def set_learning_rate(self, fraction_done: float) -> float:
         c = self.cfg
@@ -134,7 +135,7 @@ class PPOAgent:
 
     def policy(self) -> DeterministicPolicy:
         """The deterministic export module (normaliser + clamped actor mean)."""
-        return DeterministicPolicy(copy.deepcopy(self.normalizer), copy.deepcopy(self.actor)).eval()
+        return DeterministicPolicy(copy.deepcopy(self.normalizer).cpu(), copy.deepcopy(self.actor).cpu()).eval()
 
     def state_dict(self) -> dict[str, Any]:
         return {"normalizer": self.normalizer.state_dict(), "actor": self.actor.state_dict(),
@@ -181,22 +182,23 @@ def train_ppo(cfg: TrainConfig, run: TrainingRun, resume: dict[str, Any] | None,
         t0 = time.time()
         lr = agent.set_learning_rate(run.progress)
         gamma, lam = agent.horizon(run.progress)
-        buf_obs = torch.zeros((*shape, run.obs.shape[1]))
-        buf_act = torch.zeros((*shape, 2))
-        buf_logp, buf_val = torch.zeros(shape), torch.zeros(shape)
+        on = {"device": agent.device}
+        buf_obs = torch.zeros((*shape, run.obs.shape[1]), **on)
+        buf_act = torch.zeros((*shape, 2), **on)
+        buf_logp, buf_val = torch.zeros(shape, **on), torch.zeros(shape, **on)
         rewards, dones = np.zeros(shape), np.zeros(shape)
         for t in range(p.rollout_steps):
             norm, action, logp, value = agent.act(run.obs)
             buf_obs[t], buf_act[t], buf_logp[t], buf_val[t] = norm, action, logp, value
-            run.obs, reward, terminated, truncated, info = env.step(action.clamp(-1.0, 1.0).numpy())
+            run.obs, reward, terminated, truncated, info = env.step(action.clamp(-1.0, 1.0).cpu().numpy())
             done = terminated | truncated
             rewards[t] = agent.return_scaler(reward, done) if p.normalize_returns else reward
             dones[t] = done
             run.record_step(reward, info)
-        advantages, returns = gae(rewards, buf_val.numpy(), dones, agent.value(run.obs), gamma, lam)
+        advantages, returns = gae(rewards, buf_val.cpu().numpy(), dones, agent.value(run.obs), gamma, lam)
         batch = {"obs": buf_obs.reshape(-1, run.obs.shape[1]), "actions": buf_act.reshape(-1, 2),
-                 "log_probs": buf_logp.reshape(-1), "advantages": torch.from_numpy(advantages).float().reshape(-1),
-                 "returns": torch.from_numpy(returns).float().reshape(-1)}
+                 "log_probs": buf_logp.reshape(-1), "advantages": torch.from_numpy(advantages).float().reshape(-1).to(agent.device),
+                 "returns": torch.from_numpy(returns).float().reshape(-1).to(agent.device)}
         stats = agent.update(batch, generator)
         iteration += 1
         run.advance(per_iter)

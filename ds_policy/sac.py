@@ -19,7 +19,7 @@ import torch
 from torch import nn
 
 from ds_policy.config import SACConfig, TrainConfig
-from ds_policy.networks import DeterministicPolicy, QCritic, RunningNormalizer, SquashedGaussianActor
+from ds_policy.networks import DeterministicPolicy, QCritic, RunningNormalizer, SquashedGaussianActor, resolve_device
 from ds_policy.run import TrainingRun
 
 
@@ -51,11 +51,13 @@ class ReplayBuffer:
         self.position = int((self.position + n) % self.capacity)
         self.size = min(self.size + n, self.capacity)
 
-    def sample(self, batch_size: int, rng: np.random.Generator) -> dict[str, torch.Tensor]:
+    def sample(self, batch_size: int, rng: np.random.Generator,
+               device: torch.device = torch.device("cpu")) -> dict[str, torch.Tensor]:
+        """A uniform minibatch (indices from ``rng``) as float32 tensors on ``device``."""
         idx = rng.integers(0, self.size, batch_size)
-        return {"obs": torch.from_numpy(self.obs[idx]), "actions": torch.from_numpy(self.actions[idx]),
-                "rewards": torch.from_numpy(self.rewards[idx]), "next_obs": torch.from_numpy(self.next_obs[idx]),
-                "dones": torch.from_numpy(self.dones[idx])}
+        columns = {"obs": self.obs, "actions": self.actions, "rewards": self.rewards, "next_obs": self.next_obs,
+                   "dones": self.dones}
+        return {name: torch.from_numpy(column[idx]).to(device) for name, column in columns.items()}
 
 
 class SACAgent:
@@ -64,10 +66,11 @@ class SACAgent:
     def __init__(self, obs_size: int, config: TrainConfig) -> None:
         self.cfg: SACConfig = config.sac
         c, net = self.cfg, config.network
-        self.actor = SquashedGaussianActor(obs_size, net)
-        self.q1, self.q2 = QCritic(obs_size, net), QCritic(obs_size, net)
+        self.device = resolve_device(config.device)
+        self.actor = SquashedGaussianActor(obs_size, net).to(self.device)
+        self.q1, self.q2 = QCritic(obs_size, net).to(self.device), QCritic(obs_size, net).to(self.device)
         self.q1_target, self.q2_target = copy.deepcopy(self.q1), copy.deepcopy(self.q2)
-        self.log_alpha = torch.tensor(float(np.log(c.initial_alpha)), requires_grad=True)
+        self.log_alpha = torch.tensor(float(np.log(c.initial_alpha)), requires_grad=True, device=self.device)
         self.actor_opt = torch.optim.Adam(self.actor.parameters(), lr=c.learning_rate, weight_decay=c.weight_decay)
         self.critic_opt = torch.optim.Adam([*self.q1.parameters(), *self.q2.parameters()], lr=c.learning_rate,
                                            weight_decay=c.weight_decay)
@@ -118,11 +121,11 @@ class SACAgent:
 
     @torch.no_grad()
     def act(self, obs: np.ndarray) -> np.ndarray:
-        action, _ = self.actor.sample(torch.from_numpy(obs))
-        return action.numpy()
+        action, _ = self.actor.sample(torch.from_numpy(obs).to(self.device))
+        return action.cpu().numpy()
 
     def policy(self) -> DeterministicPolicy:
-        return DeterministicPolicy(copy.deepcopy(self.normalizer), copy.deepcopy(self.actor)).eval()
+        return DeterministicPolicy(copy.deepcopy(self.normalizer), copy.deepcopy(self.actor).cpu()).eval()
 
     def state_dict(self) -> dict[str, Any]:
         return {name: getattr(self, name).state_dict() for name in
@@ -183,7 +186,7 @@ def train_sac(cfg: TrainConfig, run: TrainingRun, resume: dict[str, Any] | None,
         if run.step + env.num_envs >= c.warmup_steps:
             debt += c.updates_per_env_step
             while debt >= 1.0:
-                stats = agent.update(buffer.sample(c.batch_size, rng))
+                stats = agent.update(buffer.sample(c.batch_size, rng, agent.device))
                 updates += 1
                 debt -= 1.0
         run.advance(env.num_envs)

@@ -17,6 +17,7 @@ from typing import Any, Callable
 import torch
 
 from ds_policy.config import PROFILES, TrainConfig, apply_overrides, config_from_dict
+from ds_policy.networks import resolve_device
 from ds_policy.ppo import train_ppo
 from ds_policy.run import TrainingRun, load_checkpoint
 from ds_policy.sac import train_sac
@@ -33,6 +34,7 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
     parser.add_argument("--resume", action="store_true", help="continue from <run-dir>/last.ckpt")
     parser.add_argument("--init-from", type=Path, default=None,
                         help="start a new run from the networks of another run's last.ckpt (fine-tuning)")
+    parser.add_argument("--device", default=None, help="auto | cpu | cuda[:N] (default: the profile's, auto)")
     parser.add_argument("overrides", nargs="*", help="settings as section.name=value, e.g. ppo.learning_rate=1e-4")
     return parser.parse_args(argv)
 
@@ -43,7 +45,8 @@ def main(argv: list[str] | None = None) -> int:
     try:
         resume = load_checkpoint(run_dir / "last.ckpt") if args.resume else None
         base = config_from_dict(resume["config"]) if resume is not None else PROFILES[args.config]
-        config = apply_overrides(base, args.overrides)
+        config = apply_overrides(base, args.overrides + ([f"device={args.device}"] if args.device else []))
+        resolve_device(config.device)
         source = load_checkpoint(args.init_from) if args.init_from is not None and resume is None else None
     except (ValueError, TypeError) as exc:
         print(f"python -m ds_policy.train: {exc}", file=sys.stderr)

@@ -265,3 +265,17 @@ def test_protocol_files_training_sr_and_curves(tmp_path, algorithm):
     tags = events.Tags()["scalars"]
     assert {"train/episode_return", "train/reward_progress", "train/train_success"} <= set(tags)
     assert events.Scalars("train/train_success")[-1].step == 8192
+
+
+def test_device_choice(tmp_path, capsys):
+    """``--device``: auto is the CPU where torch sees no CUDA; CUDA asked for without one is a
+    one-line refusal (exit 2); the CPU run is the run of before (test_resume_continues_exactly)."""
+    from ds_policy.networks import resolve_device
+
+    if torch.cuda.is_available():
+        pytest.skip("this check is for machines without CUDA")
+    assert resolve_device("auto") == torch.device("cpu") == resolve_device("cpu")
+    assert _run(tmp_path, "gpu", "--device", "cuda") == 2
+    assert "sees no CUDA device" in capsys.readouterr().err
+    with pytest.raises(ValueError, match="auto, cpu or cuda"):
+        resolve_device("tpu")
