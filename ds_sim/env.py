@@ -87,7 +87,7 @@ class DynamicSoaringEnv(gym.Env):
         self.action_space = action_space()
         self.metadata = {**self.metadata, "render_fps": 1.0 / self.config.glider.t_decision}
         self.render_mode = render_mode
-        self._renderer = None if render_mode is None else FlightRenderer(self.config, render_mode, 1)
+        self._renderer = None if render_mode is None else FlightRenderer(self.config, 1)
         self._needs_reset = True
 
     @property

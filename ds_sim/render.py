@@ -2,7 +2,7 @@
 
 A :class:`FlightRenderer` records the flights of the first K slots of a
 :class:`ds_sim.batch.SoaringBatch` (K = 1 for the single env) and draws each as one frame: the
-ground track (x, y in m, Earth frame, x east-ish along +x, y to its left) with the start, the
+ground track (x, y in m, Earth frame, seen from above) with the start, the
 target and its success circle and an arrow along the wind (``psi_w``, labelled with w_ref in
 m/s), and the altitude z (m) over the episode's time (s) with the shear layer, z0 +- 2 delta
 (logistic and modulated winds), and z_min.
@@ -29,6 +29,7 @@ RENDER_MODES = ["human", "rgb_array"]
 RENDER_FPS = 1.0 / GliderParams().t_decision  # Hz, one frame per decision of the default glider (~16.9 Hz)
 FRAME_SIZE = (640, 320)  # px (width, height) of one flight's frame
 SHEAR_BAND = 2.0  # the shear layer is drawn as z0 +- SHEAR_BAND delta
+ARROW = 16.0  # points, length of the wind arrow
 _DPI = 80
 
 
@@ -77,27 +78,25 @@ class FlightTrace:
 class FlightRenderer:
     """Records the flights of slots 0 .. K-1 of a batch and draws them (see module docstring).
 
-    ``render_mode`` is "rgb_array" or "human"; ``slots`` is K. Call :meth:`restart` after a reset
+    ``slots`` is K. Call :meth:`restart` after a reset
     and :meth:`record` after every decision; :meth:`frames` gives one (H, W, 3) uint8 frame per
     recorded slot, :meth:`show` puts a frame in the "human" window.
     """
 
-    def __init__(self, config: EnvConfig, render_mode: str, slots: int) -> None:
-        check_render_mode(render_mode)
+    def __init__(self, config: EnvConfig, slots: int) -> None:
         if slots < 1:
             raise ValueError(f"render needs at least one slot to draw, got {slots}")
         from matplotlib.backends.backend_agg import FigureCanvasAgg
         from matplotlib.figure import Figure
         from matplotlib.patches import Circle
 
-        self.render_mode = render_mode
         self.slots = slots
         self.fps = 1.0 / config.glider.t_decision
         self.layered = config.wind in ("logistic", "modulated")
         self.traces: list[FlightTrace] = []
         self._window: Any = None
         # One figure, its artists made once and refilled for every frame (a fresh figure per
-        # frame costs ~3x the drawing).
+        # frame costs ~2x the drawing).
         self.figure = Figure(figsize=(FRAME_SIZE[0] / _DPI, FRAME_SIZE[1] / _DPI), dpi=_DPI)
         self.canvas = FigureCanvasAgg(self.figure)
         self.figure.subplots_adjust(left=0.09, right=0.98, bottom=0.14, top=0.9, wspace=0.3)
@@ -111,8 +110,10 @@ class FlightRenderer:
         (self.target,) = track.plot([], [], "*", color="tab:red", ms=10)
         self.circle = track.add_patch(Circle((0.0, 0.0), config.target_radius, fill=False, color="tab:red",
                                              lw=0.8, ls=":"))
-        self.arrow = track.annotate("", xy=(0.2, 0.86), xytext=(0.12, 0.86), xycoords="axes fraction",
-                                    arrowprops={"arrowstyle": "->", "color": "tab:green", "lw": 1.5})
+        # the wind arrow: tail fixed in the corner, head ARROW points away along psi_w
+        self.arrow = track.annotate("", xy=(0.1, 0.86), xycoords="axes fraction", xytext=(ARROW, 0.0),
+                                    textcoords="offset points",
+                                    arrowprops={"arrowstyle": "<-", "color": "tab:green", "lw": 1.5})
         self.wind_label = track.text(0.03, 0.03, "", transform=track.transAxes, color="tab:green", fontsize=8)
         self.band = height.axhspan(0.0, 1.0, color="tab:green", alpha=0.15, lw=0, visible=self.layered,
                                    label=f"shear layer z0 +- {SHEAR_BAND:g} delta")
@@ -148,7 +149,7 @@ class FlightRenderer:
         self.start.set_data(trace.x[:1], trace.y[:1])
         self.target.set_data([tx], [ty])
         self.circle.set_center((tx, ty))
-        self.arrow.xy = (0.12 + 0.08 * math.cos(trace.psi_w), 0.86 + 0.08 * math.sin(trace.psi_w))
+        self.arrow.xyann = (ARROW * math.cos(trace.psi_w), ARROW * math.sin(trace.psi_w))
         self.wind_label.set_text(f"wind {trace.w_ref:.1f} m/s")
         if self.layered:
             low = trace.z0 - SHEAR_BAND * trace.delta

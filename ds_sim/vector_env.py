@@ -52,7 +52,7 @@ class DynamicSoaringVectorEnv(VectorEnv):
         self.metadata = {**self.metadata, "render_fps": 1.0 / self.config.glider.t_decision}
         self.render_mode = render_mode
         self._renderer = (None if render_mode is None
-                          else FlightRenderer(self.config, render_mode, min(render_envs, num_envs)))
+                          else FlightRenderer(self.config, min(render_envs, num_envs)))
         self._started = False
 
     @property
