@@ -135,3 +135,17 @@ def test_command_module_exit_status_and_layering():
             "print(bad); sys.exit(bool(bad))")
     done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
     assert done.returncode == 0, done.stdout + done.stderr
+
+
+def test_cycle_tracker_flies_a_mission_through_the_evaluation_path():
+    """``--policy cycle-tracker`` resolves to the privileged planner, and it flies a mission of
+    the test distribution (seed 10: psi_t 24 deg, w_ref 19.4 m/s) to the target."""
+    from ds_mission.analysis.evaluation import evaluation_config, resolve_policy
+    from ds_sim.rollout import run_batch
+
+    handle = resolve_policy("cycle-tracker")
+    assert handle.act.privileged and handle.metadata is None and handle.observation_set == "E1"
+    evaluation = run_batch(handle.act, evaluation_config(handle), [10], record=True)
+    assert evaluation.episodes.outcome.tolist() == ["success"]
+    flight = evaluation.flight(0)
+    assert flight["z"].min() >= CONFIG.z_min

@@ -45,11 +45,18 @@ _LOADED: dict[str, PolicyHandle] = {}
 
 def resolve_policy(spec: PolicySpec, torch_threads: int = 1) -> PolicyHandle:
     """Load a policy file (path or shipped name such as ``"default"``), cached per process, or
-    wrap a plain callable (taken as an E1 policy)."""
+    wrap a plain callable (taken as an E1 policy). ``"cycle-tracker"`` is the optimal-control
+    planner (``ds_mission.analysis.optimal_control.tracker``, one per process)."""
     if isinstance(spec, PolicyHandle):
         return spec
     if callable(spec):
         return PolicyHandle(getattr(spec, "__name__", type(spec).__name__), spec, None, spec)
+    if spec == "cycle-tracker":
+        if spec not in _LOADED:
+            from ds_mission.analysis.optimal_control.tracker import CycleTracker
+
+            _LOADED[spec] = PolicyHandle(spec, CycleTracker(), None, spec)
+        return _LOADED[spec]
     torch.set_num_threads(torch_threads)
     key = str(resolve_policy_path(spec))
     if key not in _LOADED:

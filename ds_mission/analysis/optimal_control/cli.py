@@ -24,6 +24,7 @@ from typing import Any
 
 from ds_mission.analysis.optimal_control.config import SolverSettings, SweepSettings
 from ds_mission.analysis.optimal_control.cycles import WindCase, check_psi_t, solve_min_wind, solve_request
+from ds_mission.analysis.optimal_control.summary import write_summary
 
 
 def _parser() -> argparse.ArgumentParser:
@@ -53,11 +54,16 @@ def _parser() -> argparse.ArgumentParser:
     res.add_argument("--policy", default="default", help="the RL policy flown for the boundary map")
     res.add_argument("--policy-report", type=Path, default=Path("docs/results/report.json"),
                      help="the policy's evaluation report (envelope, eta-epsilon)")
+    cmp = sub.add_parser("compare", help="the planner (cycle-tracker) against the RL policy, suite by suite")
+    cmp.add_argument("--out", type=Path, required=True)
+    cmp.add_argument("--workers", type=int, default=1, help="Ray workers (1: in this process)")
+    cmp.add_argument("--policy", default="default", help="the RL policy")
+    cmp.add_argument("--test-episodes", type=int, default=150)
     return parser
 
 
 def _validate(args: argparse.Namespace) -> None:
-    if args.command == "results":
+    if args.command in ("results", "compare"):
         return
     winds = getattr(args, "w_ref", 0.0)
     for w in winds if isinstance(winds, list) else [winds]:
@@ -86,6 +92,8 @@ def run(argv: list[str] | None = None) -> int:
         return _envelope(args, started)
     if args.command == "results":
         return _results(args, started)
+    if args.command == "compare":
+        return _compare(args, started)
     settings = SolverSettings(intervals=args.intervals)
     if args.command == "cycle":
         result = solve_request(WindCase(args.w_ref, args.delta, args.z0, args.psi_w), args.psi_t, settings)
@@ -129,7 +137,24 @@ def _results(args: argparse.Namespace, started: float) -> int:
     data["command"] = _command()
     data["policy_report"] = str(args.policy_report)
     write_json(args.out / "results.json", data)
-    print(f"wrote {args.out / 'results.json'} [{time.perf_counter() - started:.0f} s]")
+    summary = write_summary(args.out)
+    print(f"wrote {args.out / 'results.json'} and {summary} [{time.perf_counter() - started:.0f} s]")
+    return 0
+
+
+def _compare(args: argparse.Namespace, started: float) -> int:
+    from ds_mission.analysis.optimal_control.compare import ComparisonSettings, compare
+    from ds_mission.analysis.optimal_control.figures import comparison_chart
+
+    settings = ComparisonSettings(policy=args.policy, test_episodes=args.test_episodes)
+    data = compare(settings, args.workers, _printer(started))
+    data["command"] = _command()
+    data["wall_time_s"] = time.perf_counter() - started
+    args.out.mkdir(parents=True, exist_ok=True)
+    write_json(args.out / "comparison.json", data)
+    comparison_chart(data, args.out / "comparison.png")
+    summary = write_summary(args.out)
+    print(f"wrote {args.out / 'comparison.json'}, comparison.png and {summary} [{data['wall_time_s']:.0f} s]")
     return 0
 
 

@@ -76,8 +76,9 @@ class SweepSettings:
     and step outwards to both ends of [0, 180] deg, each point warm-started from its
     neighbour; ``psi_t_step_deg`` is the step. The minimum wind is solved at the fixed centre
     height ``min_wind_z0`` for every delta (a layer clear of the floor z_min, as the thin-shear
-    theory assumes), starting cold at ``start_delta`` and stepping outwards through ``deltas``,
-    each warm-started from its neighbour."""
+    theory assumes), on a mesh of ``min_wind_intervals`` intervals (thin layers need it),
+    starting cold at ``start_delta`` and stepping outwards through ``deltas``, each warm-started
+    from its neighbour."""
 
     w_refs: tuple[float, ...] = (6.0, 10.0, 18.0)
     delta: float = 0.8
@@ -87,6 +88,7 @@ class SweepSettings:
     deltas: tuple[float, ...] = (0.1, 0.15, 0.2, 0.3, 0.4, 0.55, 0.7, 0.85, 1.0, 1.17, 1.4, 1.6)
     start_delta: float = 0.55
     min_wind_z0: float = 4.0
+    min_wind_intervals: int = 80
     workers: int = 2
 
 
@@ -112,7 +114,7 @@ class TrackerSettings:
 
     altitude_margin: float = 1.0
     airspeed_cap: float = 22.0
-    w_ref_step: float = 0.5
+    w_ref_step: float = 1.0
     delta_step: float = 0.05
     z0_step: float = 0.25
     psi_t_step_deg: float = 10.0
@@ -126,4 +128,4 @@ class TrackerSettings:
     guard_height: float = 0.5
     guard_bank_deg: float = 20.0
     noise_model: bool = True
-    solver: SolverSettings = SolverSettings(intervals=60)
+    solver: SolverSettings = SolverSettings(intervals=60, max_iter=200)

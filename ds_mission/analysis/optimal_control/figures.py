@@ -94,10 +94,32 @@ def eta_epsilon(optimal: list[dict[str, Any]], policy: dict[str, Any] | None, pa
         pts = [p for p in optimal if p["w_ref"] == w]
         ax.scatter([p["eta"] for p in pts], [p["epsilon"] for p in pts], s=14, color=colour,
                    label=f"optimal cycles, w_ref = {w:g} m/s")
+    ax.set_ylim(0.5, 1.0)
     ax.set_xlabel("eta = harvest / drag loss")
     ax.set_ylabel("epsilon = v_net / |v_h|")
     ax.set_title("Energy against travel efficiency (grey: RL policy windows, log density)", fontsize=9)
     ax.legend(fontsize=7)
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+    return path
+
+
+def comparison_chart(comparison: dict[str, Any], path: Path) -> Path:
+    """Success rate with Wilson 95 % intervals of the RL policy and the planner, cell by cell."""
+    rows = [(suite, r) for suite, group in comparison["suites"].items() for r in group]
+    fig, ax = plt.subplots(figsize=(7.5, 0.32 * len(rows) + 1.2))
+    y = np.arange(len(rows))[::-1]
+    for offset, who, colour in ((0.15, "policy", "tab:blue"), (-0.15, "planner", "tab:red")):
+        rate = np.array([r[who]["success"]["rate"] for _, r in rows])
+        low = rate - np.array([r[who]["success"]["ci_low"] for _, r in rows])
+        high = np.array([r[who]["success"]["ci_high"] for _, r in rows]) - rate
+        label = f"RL policy ({comparison['policy']})" if who == "policy" else "planner (cycle-tracker)"
+        ax.errorbar(rate, y + offset, xerr=[low, high], fmt="o", ms=4, color=colour, capsize=2, label=label)
+    ax.set_yticks(y, [f"{suite}: {r['label']}" for suite, r in rows], fontsize=7)
+    ax.set_xlim(-0.02, 1.02)
+    ax.set_xlabel("success rate (Wilson 95 % interval)")
+    ax.legend(fontsize=7, loc="lower left")
     fig.tight_layout()
     fig.savefig(path, dpi=120)
     plt.close(fig)

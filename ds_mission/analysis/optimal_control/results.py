@@ -42,7 +42,7 @@ class TradeOffSettings:
 
     w_refs: tuple[float, ...] = (6.0, 10.0, 14.0, 18.0)
     psi_ts_deg: tuple[float, ...] = (60.0, 75.0, 90.0, 105.0, 120.0)
-    climbs: tuple[float, ...] = (0.0, 0.5, 1.0, 1.5, -0.5, -1.0, -1.5, -2.0)
+    climbs: tuple[float, ...] = (0.0, 1.0, 2.0, 3.0, 4.0, -1.0, -2.0, -3.0, -4.0, -6.0)
     delta: float = 0.8
     z0: float = 4.0
 
@@ -124,6 +124,8 @@ def solve_all(out: Path, workers: int, progress: Progress, policy: str, policy_r
     rows = trade_off(TradeOffSettings(), settings, config, workers, progress)
     figures.eta_epsilon([r for r in rows if r["status"] == "optimal"], generalization.get("eta_epsilon"),
                         out / "eta_epsilon.png")
-    return {"envelopes": env, "min_wind": {"z0": sweep.min_wind_z0, "curve": curve, "thin_shear_theory": theory,
+    rl_eta = {k: v for k, v in generalization.get("eta_epsilon", {}).items() if k.endswith(("mean", "correlation"))}
+    return {"envelopes": env, "policy_envelope": generalization.get("envelope", {}).get("w_ref"),
+            "policy_eta_epsilon": rl_eta, "min_wind": {"z0": sweep.min_wind_z0, "curve": curve, "thin_shear_theory": theory,
                                            "training_range_low": low, "policy_boundary_map": boundary},
             "eta_epsilon": rows, "solver_settings": settings.to_dict()}

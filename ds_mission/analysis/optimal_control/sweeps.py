@@ -14,7 +14,7 @@ theirs (loopback, no dashboard, one CPU and one thread per task).
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Any, Callable
 
 import numpy as np
@@ -132,8 +132,10 @@ def envelopes(sweep: SweepSettings, settings: SolverSettings = SolverSettings(),
 
 def min_wind_curve(sweep: SweepSettings, settings: SolverSettings = SolverSettings(),
                    config: EnvConfig = EnvConfig(), progress: Progress = _quiet) -> list[MinWind]:
-    """The minimum wind for every ``sweep.deltas`` at z0 = ``sweep.min_wind_z0``, by delta."""
+    """The minimum wind for every ``sweep.deltas`` at z0 = ``sweep.min_wind_z0`` on the mesh of
+    ``sweep.min_wind_intervals`` intervals, by delta."""
     deltas = sorted({*sweep.deltas, sweep.start_delta})
+    settings = replace(settings, intervals=sweep.min_wind_intervals)
     tasks = [(chain, sweep.min_wind_z0, settings, config) for chain in _chains(deltas, sweep.start_delta)]
     parts = run_tasks(min_wind_chain, tasks, sweep.workers, progress, "min-wind")
     by_delta = {m.delta: m for part in parts for m in part}

@@ -45,7 +45,7 @@ from ds_mission.analysis.optimal_control.problem import state_derivative_expr
 from ds_sim.actions import ActionMap
 from ds_sim.config import EnvConfig
 from ds_sim.observations import observation_spec
-from ds_sim.wind import ModulatedLogisticShear, logistic_profile
+from ds_sim.wind import WindParams, logistic_profile, make_wind_field
 
 FEEDBACK_STATES = (0, 1, 2, 5)  # u, theta, psi, z
 PLAN_PSI_W = 90.0  # deg, the wind frame plans are solved in
@@ -203,6 +203,27 @@ class Sensed:
     psi_w: np.ndarray
 
 
+def local_layer(config: EnvConfig, wind: WindParams, state: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(w_ref m/s, delta m, psi_w rad) of the logistic layer the bird is in, read from the
+    config's (modulated) wind field sampled at its position: the direction of the wind for a
+    modulated psi_w; w = w_ref f(z) inverted for w_ref; w (1 - w / w_ref) / delta = sigma inverted
+    for delta (the nominal value where the inversion is ill-posed)."""
+    sample = make_wind_field(config).sample(wind, state[3], state[4], state[5])
+    speed = np.hypot(sample.wx, sample.wy)
+    w_ref, delta, psi_w = (np.array(v, dtype=float) for v in (wind.w_ref, wind.delta, wind.psi_w))
+    parameter = config.wind_modulation.parameter
+    if parameter == "psi_w":
+        psi_w = np.where(speed > 1e-6, np.arctan2(sample.wy, sample.wx), psi_w)
+    elif parameter == "w_ref":
+        fraction, _ = logistic_profile(state[5], 1.0, delta, wind.z0)
+        w_ref = np.where(fraction > 1e-3, speed / np.maximum(fraction, 1e-3), w_ref)
+    else:
+        fraction = speed / np.maximum(w_ref, 1e-9)
+        usable = (sample.shear > 1e-6) & (fraction > 1e-3) & (fraction < 1 - 1e-3)
+        delta = np.where(usable, speed * (1 - fraction) / np.maximum(sample.shear, 1e-9), delta)
+    return w_ref, delta, psi_w
+
+
 class CycleTracker:
     """The controller of the module docstring; one instance keeps its plans across calls."""
 
@@ -331,17 +352,10 @@ class CycleTracker:
         state = np.array(flight.state, dtype=float)
         wp = flight.wind_params
         w_ref, delta, psi_w = (np.array(v, dtype=float) for v in (wp.w_ref, wp.delta, wp.psi_w))
-        if config.wind == "modulated":
-            field = ModulatedLogisticShear(config.wind_modulation)
-            bump = field.scale * np.cos(field.k * state[3]) * np.cos(field.k * state[4])
-            if field.parameter == "w_ref":
-                w_ref = w_ref + bump
-            elif field.parameter == "delta":
-                delta = delta + bump
-            else:
-                psi_w = psi_w + bump
-        offset = np.array(flight.target, dtype=float) - state[3:5]
         z0 = np.array(wp.z0, dtype=float)
+        if config.wind == "modulated":
+            w_ref, delta, psi_w = local_layer(config, wp, state)
+        offset = np.array(flight.target, dtype=float) - state[3:5]
         delta = np.maximum(delta, 1e-3)
         if config.obs_noise > 0 and self.settings.noise_model:
             local, _ = logistic_profile(state[5], w_ref, delta, z0)

@@ -1,0 +1,128 @@
+"""``summary.md``: the paper's statement next to each optimal-control number, with the command
+that produced it, from ``results.json`` (the ``results`` command) and ``comparison.json`` (the
+``compare`` command) in the same folder; a missing file leaves its section out."""
+
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+from typing import Any
+
+PAPER = {
+    "envelope": "Fig. 5 C: numerically optimal envelopes (IPOPT, chen2025optimal) for w_ref = 6, 10, 18 m/s; "
+                "\"Compared to IPOPT-based optimal solutions, the RL policy more closely matches experimentally "
+                "observed trends\" (Fig. 5 A-C)",
+    "min_wind": "Fig. 1 E: \"the minimum wind-speed boundary (left region infeasible)\"; Methods: w_ref >= 6 m/s "
+                "because \"realistic thresholds exceed the idealized value of ~3.7 m/s by 50 %\"",
+    "theory": "thin-shear theory (Bousquet et al. 2017, reference card): W* = 3^(3/4) v_c / (sqrt(2) "
+              "max(C_L^1.5/C_D)) ~ 1 m/s as delta -> 0; finite thickness raises it",
+    "eta_epsilon": "Fig. 5 D, F: \"both the RL policy and IPOPT solutions exhibit a clear trade-off structure, "
+                   "with epsilon decreasing as eta increases\"",
+    "planning": "\"dynamic soaring does not require explicit cycle-level planning\"; \"predefined cyclic "
+                "trajectories may become suboptimal, dynamically infeasible, or fail altogether when the flow "
+                "deviates from assumed structures\" (Introduction, Discussion)",
+}
+
+
+def _f(value: float | None, digits: int = 1, unit: str = "") -> str:
+    if value is None or (isinstance(value, float) and not math.isfinite(value)):
+        return "n/a"
+    return f"{value:.{digits}f}{(' ' + unit) if unit else ''}"
+
+
+def _pct(summary: dict[str, Any]) -> str:
+    return (f"{100 * summary['rate']:.1f} % [{100 * summary['ci_low']:.1f}, {100 * summary['ci_high']:.1f}] "
+            f"(n = {summary['trials']})")
+
+
+def _envelope(data: dict[str, Any]) -> list[str]:
+    out = ["## Ground-speed envelope (Fig. 5 A against C)", "", f"Paper: {PAPER['envelope']}.", "",
+           "![envelope](envelope.png)", "",
+           "| w_ref (m/s) | optimal travel speed: psi_t = 0 / 90 / 180 deg (m/s) | fastest (psi_t) | "
+           "RL policy mean ground speed (m/s) | points optimal | failed psi_t (deg) |", "|---|---|---|---|---|---|"]
+    policy = data.get("policy_envelope") or {}
+    for env in data["envelopes"]:
+        ok = {p["psi_t_deg"]: p["travel_speed"] for p in env["points"] if p["status"] == "optimal"}
+        best = max(ok, key=ok.get) if ok else None
+        rl = policy.get(f"{env['w_ref']:g}", {}).get("mean_ground_speed")
+        out.append(f"| {env['w_ref']:g} | {_f(ok.get(0.0))} / {_f(ok.get(90.0))} / {_f(ok.get(180.0))} | "
+                   f"{_f(ok.get(best)) if best is not None else 'n/a'} ({_f(best, 0)} deg) | {_f(rl)} | "
+                   f"{len(ok)}/{len(env['points'])} | {env['failed_psi_t_deg'] or 'none'} |")
+    return out + ["", "The optimal cycles fly at the load limit n = 3 with airspeeds of 35-45 m/s (the model has no "
+                  "other speed limit); the policy's envelope is its ground speed against its instantaneous heading "
+                  "(docs/evaluation.md), the optimal one the mean travel speed against the travel direction.", ""]
+
+
+def _min_wind(data: dict[str, Any]) -> list[str]:
+    m = data["min_wind"]
+    ok = [c for c in m["curve"] if c["status"] == "optimal"]
+    failed = [c["delta"] for c in m["curve"] if c["status"] != "optimal"]
+    rows = " ".join(f"{c['delta']:g}: {c['w_ref_min']:.2f};" for c in ok)
+    out = ["## Minimum wind for sustained soaring (Fig. 1 E-F)", "", f"Paper: {PAPER['min_wind']}.",
+           f"Theory: {PAPER['theory']}.", "", "![minimum wind](min_wind.png)", "",
+           f"- minimum w_ref (m/s) by delta (m) at z0 = {m['z0']:g} m: {rows} failed at delta = {failed or 'none'}",
+           f"- thin-shear theory for this bird: W* = {m['thin_shear_theory']:.2f} m/s; training range lower end: "
+           f"{m['training_range_low']:g} m/s"]
+    b = m.get("policy_boundary_map")
+    if b:
+        row = {w: r for w, r in zip(b["w_ref"], b["success_rate"])}
+        cells = "; ".join(f"{w:g} m/s: {min(r) * 100:.0f}-{max(r) * 100:.0f} %" for w, r in row.items())
+        out.append(f"- RL policy ({b['policy']}) success over delta in [{min(b['delta']):g}, {max(b['delta']):g}] m, "
+                   f"{b['episodes_per_cell']} missions per cell: {cells}")
+    return out + [""]
+
+
+def _eta_epsilon(data: dict[str, Any]) -> list[str]:
+    rows = [r for r in data["eta_epsilon"] if r["status"] == "optimal"]
+    n_failed = len(data["eta_epsilon"]) - len(rows)
+    out = ["## Travel efficiency against energy efficiency (Fig. 5 D-F)", "", f"Paper: {PAPER['eta_epsilon']}.", "",
+           "![eta-epsilon](eta_epsilon.png)", ""]
+    if len(rows) >= 2:
+        import numpy as np
+
+        eta, eps = np.array([r["eta"] for r in rows]), np.array([r["epsilon"] for r in rows])
+        corr = float(np.corrcoef(eta, eps)[0, 1])
+        out.append(f"- optimal cycles (psi_t 60-120 deg, w_ref 6-18 m/s, climb -6..4 m per period): {len(rows)} "
+                   f"converged, {n_failed} failed; eta {eta.min():.2f}-{eta.max():.2f}, epsilon "
+                   f"{eps.min():.2f}-{eps.max():.2f}, correlation(eta, epsilon) = {corr:+.2f}")
+    rl = data.get("policy_eta_epsilon")
+    if rl:
+        out.append(f"- RL policy windows (docs/results/report.json): eta mean {_f(rl.get('eta_mean'), 2)}, epsilon "
+                   f"mean {_f(rl.get('epsilon_mean'), 2)}, correlation {_f(rl.get('correlation'), 2)}")
+    return out + ["- definitions: docs/evaluation.md, \"Optimal cycles: travel and energy efficiency\"", ""]
+
+
+def _comparison(cmp: dict[str, Any]) -> list[str]:
+    out = ["## The planner against the RL policy", "", f"Paper: {PAPER['planning']}.", "",
+           "![comparison](comparison.png)", "",
+           f"Same missions for both (seeds from {cmp['seed']}, chunks of {cmp['batch_size']}), "
+           f"{cmp['episodes_per_controller']} missions per controller. Success with Wilson 95 % intervals; "
+           "verdict where the intervals do not overlap.", "",
+           f"| suite | cell | RL policy ({cmp['policy']}) | planner (cycle-tracker) | planner - RL | verdict |",
+           "|---|---|---|---|---|---|"]
+    for suite, rows in cmp["suites"].items():
+        for r in rows:
+            out.append(f"| {suite} | {r['label']} | {_pct(r['policy']['success'])} | {_pct(r['planner']['success'])} | "
+                       f"{100 * r['difference']:+.1f} pp | {r['verdict']} |")
+    return out + [""]
+
+
+def write_summary(folder: Path) -> Path:
+    """Write ``folder/summary.md`` from the JSON files there."""
+    lines = ["# Optimal control against the RL policy", "",
+             "Method: docs/optimal-control.md. Every number below is in `results.json` / `comparison.json` beside "
+             "this file and comes from the command given.", ""]
+    results, comparison = folder / "results.json", folder / "comparison.json"
+    if results.exists():
+        data = json.loads(results.read_text())
+        lines += [f"Envelopes, minimum wind, eta-epsilon: `{data['command']}`", ""]
+        lines += _envelope(data) + _min_wind(data) + _eta_epsilon(data)
+    if comparison.exists():
+        cmp = json.loads(comparison.read_text())
+        lines += [f"Planner against policy: `{cmp['command']}` ({cmp['wall_time_s'] / 60:.0f} min)", ""]
+        lines += _comparison(cmp)
+    lines += ["Solve times: `OMP_NUM_THREADS=1 python benchmarks/optimal_control.py` (docs/performance.md).", ""]
+    path = folder / "summary.md"
+    path.write_text("\n".join(lines))
+    return path
