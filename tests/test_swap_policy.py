@@ -1,0 +1,54 @@
+"""scripts/swap_policy.py against a real policy node process: accepted, refused with the node's
+reason, and no node at all."""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from ds_policy.stand_in import export_stand_in
+
+REPO = Path(__file__).resolve().parents[1]
+SCRIPT = REPO / "scripts" / "swap_policy.py"
+
+
+def swap(*args: str, timeout: float = 120.0) -> subprocess.CompletedProcess:
+    return subprocess.run([sys.executable, str(SCRIPT), *args], capture_output=True, text=True, timeout=timeout,
+                          env=os.environ.copy())
+
+
+@pytest.fixture()
+def policy_node(tmp_path):
+    first = export_stand_in(tmp_path / "first.pt", bank_deg=10.0)
+    proc = subprocess.Popen([sys.executable, "-m", "ds_policy.policy_node", "--ros-args", "-p", f"policy:={first}"],
+                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, env=os.environ.copy())
+    try:
+        yield proc
+    finally:
+        proc.terminate()
+        try:
+            proc.wait(timeout=10)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            proc.wait(timeout=10)
+
+
+def test_swap_accepted_and_refused_with_the_nodes_reason(policy_node, tmp_path):
+    second = export_stand_in(tmp_path / "second.pt", bank_deg=-10.0)
+    accepted = swap(str(second), "--timeout", "60")
+    assert accepted.returncode == 0, accepted.stderr
+    assert "accepted" in accepted.stdout and "second.pt" in accepted.stdout
+    corrupt = tmp_path / "corrupt.pt"
+    corrupt.write_bytes(b"not a policy")
+    refused = swap(str(corrupt), "--timeout", "60")
+    assert refused.returncode == 1
+    assert refused.stderr.startswith("refused: ") and "not a TorchScript policy file" in refused.stderr
+
+
+def test_no_policy_node_is_exit_2():
+    result = swap("default", "--node", "ds_policy_that_is_not_running", "--timeout", "2", timeout=60)
+    assert result.returncode == 2 and "no node" in result.stderr
