@@ -10,6 +10,7 @@ A finalised bag (SIGINT/SIGTERM, or :func:`repair`) opens with ``rosbags`` and `
 
 from __future__ import annotations
 
+import shutil
 import struct
 from dataclasses import dataclass
 from pathlib import Path
@@ -108,14 +109,20 @@ class BagRecord:
         return TYPESTORE.deserialize_cdr(self.data, self.msgtype)
 
 
+class BagError(FileNotFoundError):
+    """A path that holds no bag: missing, or a directory without an ``.mcap`` file."""
+
+
 def mcap_file(path: str | Path) -> Path:
     """The ``.mcap`` file of a bag directory (or the path itself if it is a file)."""
     path = Path(path)
     if path.is_file():
         return path
+    if not path.is_dir():
+        raise BagError(f"{path} does not exist")
     files = sorted(path.glob("*.mcap"))
     if not files:
-        raise FileNotFoundError(f"{path}: no .mcap file in the bag directory")
+        raise BagError(f"{path} is not a bag: no .mcap file in the directory")
     return files[0]
 
 
@@ -173,3 +180,19 @@ def repair(path: str | Path, out: str | Path, specs: dict[str, TopicSpec]) -> di
             writer.write(record.topic, record.log_time_ns, record.data)
     writer.close()
     return writer.counts
+
+
+def repair_in_place(path: str | Path, specs: dict[str, TopicSpec]) -> dict[str, int]:
+    """Finalise the cut recording in the bag directory ``path`` where it lies (a new MCAP file with
+    summary and footer, ``metadata.yaml`` rebuilt from it): :func:`repair` into a sibling folder,
+    which then takes the bag's place. Returns the messages kept per topic."""
+    path = Path(path)
+    work = path.parent / f".{path.name}.repair"
+    shutil.rmtree(work, ignore_errors=True)
+    counts = repair(path, work / path.name, specs)
+    cut = path.parent / f".{path.name}.cut"
+    path.rename(cut)
+    (work / path.name).rename(path)
+    shutil.rmtree(cut)
+    work.rmdir()
+    return counts

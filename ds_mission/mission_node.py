@@ -45,7 +45,7 @@ from ds_msgs_py.topics import (
     unpack_state_vector,
     unpack_status,
 )
-from ds_sim.config import make_config
+from ds_sim.config import EnvConfig, make_config
 
 _LEVEL = {RUNNING: DiagnosticStatus.OK, "success": DiagnosticStatus.OK, "crash": DiagnosticStatus.ERROR,
           "timeout": DiagnosticStatus.WARN}
@@ -82,6 +82,18 @@ class MissionPlan:
             raise ValueError(f"unreadable mission ({cfg.mission_file or 'parameters'}): {exc}") from None
 
 
+def plan_mission(cfg: MissionConfig) -> tuple[MissionPlan, EnvConfig, MissionJudge]:
+    """The mission of ``cfg``, its env config and its referee; :class:`ValueError` with the reason
+    for anything the env refuses (unknown or non-finite reset options, w_ref < 0, N < 1, ...).
+    The launcher calls it before it starts any node."""
+    plan = MissionPlan.from_node_config(cfg)
+    try:
+        env_config = make_config(**plan.config)
+        return plan, env_config, MissionJudge(env_config, plan.seed, plan.options)
+    except TypeError as exc:  # make_config's unknown keyword arguments
+        raise ValueError(str(exc)) from None
+
+
 class MissionNode(StackNode):
     """Publishes the mission and referees it; see the module docstring."""
 
@@ -89,10 +101,8 @@ class MissionNode(StackNode):
         super().__init__("ds_mission", **node_kwargs)
         self.cfg = declare_config(self, MissionConfig)
         try:
-            plan = MissionPlan.from_node_config(self.cfg)
-            env_config = make_config(**plan.config)
-            self.judge = MissionJudge(env_config, plan.seed, plan.options)
-        except (ValueError, TypeError) as exc:
+            plan, env_config, self.judge = plan_mission(self.cfg)
+        except ValueError as exc:
             raise SystemExit(f"ds_mission: {exc}") from None
         self.mission = Mission(self.cfg.episode, plan.seed, plan.options, env_config.to_dict(),
                                self.judge.target, self.judge.target_velocity)

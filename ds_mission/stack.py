@@ -5,13 +5,23 @@ all nodes in one process on one SingleThreadedExecutor, watch the mission, stop 
 configured through its typed config (:func:`node_configs`); child processes inherit the
 environment with ``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST`` (set by ``import ds_msgs_py``
 above) and each node sets it again itself.
+
+Faults (docs/ros-stack.md, "Failure handling"): :func:`preflight` checks everything the user gave
+before any process starts (:class:`StackError`); the nodes live no longer than the launcher
+(their own sessions, so a terminal's Ctrl-C reaches the launcher only, and a parent-death
+SIGKILL, so the launcher's death, SIGKILL included, takes them along); each run gets a ROS domain
+of its own unless ``ROS_DOMAIN_ID`` is set; a node that dies ends the flight at once (after the
+outcome: the outcome stands); a dead recorder's bag is repaired where it lies; the Fast DDS
+shared memory that killed nodes leave is removed.
 """
 
 from __future__ import annotations
 
 import ds_msgs_py  # noqa: F401  (loopback discovery before rclpy loads)
 
+import ctypes
 import json
+import math
 import os
 import signal
 import subprocess
@@ -25,7 +35,9 @@ import rclpy
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 
-from ds_mission.mission_node import MissionConfig, MissionNode
+from ds_mission.bag import BagError, repair_in_place
+from ds_mission.exit_codes import CANNOT_RUN, FLIGHT_FAILED, INTERRUPTED, RECORDER_DIED, SUCCESS, one_line
+from ds_mission.mission_node import MissionConfig, MissionNode, plan_mission
 from ds_mission.recorder import RecorderConfig, RecorderNode
 from ds_msgs_py.node_tools import StackNode, config_arguments, config_overrides, spin_until, subscription
 from ds_msgs_py.topics import (
@@ -41,11 +53,13 @@ from ds_msgs_py.topics import (
     SIM,
     SIM_STATUS_KEYS,
     SIM_STATUS_NAME,
+    TOPICS,
     Status,
     unpack_status,
 )
+from ds_msgs_py.ros_env import DOMAIN_ID, run_domain_id
 from ds_policy.observation_node import ObservationConfig, ObservationNode
-from ds_policy.policy_file import PolicyFileError, read_metadata
+from ds_policy.policy_file import PolicyFileError, load_policy, read_metadata
 from ds_policy.checkpoints import resolve_policy_file
 from ds_policy.policy_node import PolicyConfig, PolicyNode
 from ds_sim.sim_node import SimConfig, SimulatorNode
@@ -54,6 +68,14 @@ MODULES = {SIM: "ds_sim.sim_node", OBSERVATION: "ds_policy.observation_node", PO
            MISSION: "ds_mission.mission_node", RECORDER: "ds_mission.recorder"}
 NODE_CLASSES: dict[str, Callable[..., Node]] = {
     SIM: SimulatorNode, OBSERVATION: ObservationNode, POLICY: PolicyNode, MISSION: MissionNode, RECORDER: RecorderNode}
+NODE_NAMES = {SIM: "simulator", OBSERVATION: "observation builder", POLICY: "policy", MISSION: "mission",
+              RECORDER: "recorder"}
+INTERRUPTED_REASON = "interrupted"
+FASTDDS_TOOL = Path(sys.prefix) / "tools" / "fastdds" / "fastdds.py"  # what the venv's bin/fastdds runs
+
+
+class StackError(ValueError):
+    """What the user gave cannot fly (one line saying why); nothing was started."""
 
 
 @dataclass(frozen=True)
@@ -85,12 +107,13 @@ class StackConfig:
 
 
 def node_configs(stack: StackConfig) -> dict[str, Any]:
-    """The typed config of every node of ``stack``."""
+    """The typed config of every node of ``stack`` (:class:`StackError` for a policy file that
+    cannot be read)."""
     try:
         policy = str(resolve_policy_file(stack.policy))  # a checkpoint is exported once, here
         env = {**read_metadata(policy)["env_config"], **stack.env}  # the policy's test env, then overrides
     except PolicyFileError as exc:
-        raise SystemExit(f"cannot fly: {exc}") from None
+        raise StackError(f"cannot fly: {exc}") from None
     configs: dict[str, Any] = {
         SIM: SimConfig(mode=stack.mode, rtf=stack.rtf, failsafe_timeout=stack.failsafe_timeout,
                        answer_timeout=stack.answer_timeout, start_timeout=stack.start_timeout, roles=stack.roles),
@@ -100,6 +123,50 @@ def node_configs(stack: StackConfig) -> dict[str, Any]:
     }
     if stack.record:
         configs[RECORDER] = RecorderConfig(out=str(stack.bag_path))
+    return configs
+
+
+def check_out(out: Path) -> None:
+    """Refuse a run directory that holds a run already (``bag/`` or ``logs/``: never overwritten)
+    or that cannot be written (read-only file system, no permission, a file in the way)."""
+    if out.exists() and not out.is_dir():
+        raise StackError(f"--out {out} exists and is not a directory")
+    taken = [name for name in ("bag", "logs") if (out / name).exists()]
+    if taken:
+        raise StackError(f"--out {out} already holds a run ({' and '.join(taken)}); give a new directory")
+    existing = next(p for p in (out.absolute(), *out.absolute().parents) if p.exists())
+    if not existing.is_dir() or not os.access(existing, os.W_OK | os.X_OK):
+        raise StackError(f"--out {out} cannot be written ({existing} is not a writable directory)")
+
+
+def preflight(stack: StackConfig) -> dict[str, Any]:
+    """Check everything ``stack`` holds before any process starts and return :func:`node_configs`:
+    the launcher's and the simulator's numbers, the run directory (:func:`check_out`), the policy
+    file (loaded and run on its probe, as the policy node will) and the mission (recreated as the
+    mission node will, so the env's own rules refuse NaN, w_ref < 0, N < 1 and unknown options);
+    last, it creates the run directory. Raises :class:`StackError` with the reason."""
+    if not isinstance(stack.options, dict) or not isinstance(stack.env, dict):
+        raise StackError("the reset options and env overrides must be JSON objects (dicts)")
+    if not (math.isfinite(stack.flight_timeout) and stack.flight_timeout > 0) or stack.threads < 1:
+        raise StackError(f"flight_timeout must be > 0 s and threads >= 1, got {stack.flight_timeout}, {stack.threads}")
+    check_out(stack.out)
+    configs = node_configs(stack)
+    try:
+        configs[SIM].validate()
+    except ValueError as exc:
+        raise StackError(str(exc)) from None
+    try:
+        load_policy(configs[POLICY].policy)
+    except PolicyFileError as exc:
+        raise StackError(f"cannot fly: {exc}") from None
+    try:
+        plan_mission(configs[MISSION])
+    except ValueError as exc:
+        raise StackError(f"the mission is refused: {exc}") from None
+    try:  # last: a refused run leaves no directory behind
+        stack.out.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise StackError(f"--out {stack.out} cannot be created: {exc}") from None
     return configs
 
 
@@ -119,6 +186,17 @@ class FlightResult:
     bag: Path | None
     sim: dict[str, str] = field(default_factory=dict)
     exit_codes: dict[str, int | None] = field(default_factory=dict)
+    faults: list[str] = field(default_factory=list)  # nodes that died before the launcher stopped them, repairs
+    recorder_died: bool = False
+    domain_id: int | None = None  # the ROS domain the run flew in
+
+    def exit_code(self) -> int:
+        """The run's exit code (:mod:`ds_mission.exit_codes`)."""
+        if self.outcome == "aborted":
+            return INTERRUPTED if self.reason == INTERRUPTED_REASON else CANNOT_RUN
+        if self.recorder_died:
+            return RECORDER_DIED
+        return SUCCESS if self.outcome == "success" else FLIGHT_FAILED
 
     def summary(self) -> str:
         lines = [
@@ -134,6 +212,9 @@ class FlightResult:
                          f"failsafe engagements {self.sim.get('failsafe_engagements')}, answer latency median "
                          f"{self.sim.get('answer_ms_median')} ms, p99 {self.sim.get('answer_ms_p99')} ms")
         lines.append(f"bag           {self.bag if self.bag else '(not recorded)'}")
+        lines += [f"fault         {fault}" for fault in self.faults]
+        if self.domain_id is not None:
+            lines.append(f"ROS domain    {self.domain_id}")
         return "\n".join(lines)
 
     def to_dict(self) -> dict[str, Any]:
@@ -150,7 +231,7 @@ class Monitor(StackNode):
 
     def __init__(self, progress: Callable[[Status], None] | None, expect_recorder: bool) -> None:
         super().__init__("ds_stack_monitor")
-        self.expect_recorder = expect_recorder
+        self.expect_recorder = expect_recorder  # False once the recorder died: nothing to wait for
         self.mission: Status | None = None
         self.sim: Status | None = None
         self.recorder: Status | None = None
@@ -193,8 +274,10 @@ class Monitor(StackNode):
         reliable writer resends what a lagging reader lost on its heartbeat, every 3 s)."""
         if self.sim is None or self.sim.values["phase"] not in ("ended", "aborted"):
             return False
+        if not self.expect_recorder:
+            return True
         if self.recorder is None:
-            return not self.expect_recorder
+            return False
         counts = self.recorder.values
         complete = (int(counts.get("/ds/state_vector", 0)) >= int(self.sim.values["steps"]) + 1
                     and int(counts.get("/ds/observation", 0)) >= int(self.sim.values["decisions"]))
@@ -216,25 +299,35 @@ def _result(monitor: Monitor, stack: StackConfig, started: float, reason: str = 
     )
 
 
-def _settle(executor: SingleThreadedExecutor, monitor: Monitor, seconds: float = 30.0) -> None:
+def _settle(executor: SingleThreadedExecutor, monitor: Monitor, give_up: Callable[[], bool] = lambda: False,
+            seconds: float = 30.0) -> None:
     """After the outcome: wait for the simulator's final status and for the recorder to catch up
-    with the flight (it may lag on a busy machine; KEEP_ALL queues keep what it has not taken)."""
+    with the flight (it may lag on a busy machine; KEEP_ALL queues keep what it has not taken),
+    at most ``seconds`` s, or until ``give_up()`` (the simulator died)."""
     if monitor.done:
         deadline = time.monotonic() + seconds
-        spin_until(executor, lambda: time.monotonic() > deadline or monitor.settled())
+        spin_until(executor, lambda: time.monotonic() > deadline or monitor.settled() or give_up())
 
 
-def fly(stack: StackConfig, progress: Callable[[Status], None] | None = None) -> FlightResult:
+def fly(stack: StackConfig, progress: Callable[[Status], None] | None = None,
+        configs: dict[str, Any] | None = None) -> FlightResult:
     """Fly one mission with ``stack``; returns when it has an outcome (or gave up) and every
-    node is stopped. The bag (if recording) is finalised when this returns."""
-    configs = node_configs(stack)
-    stack.out.mkdir(parents=True, exist_ok=True)
+    node is stopped. The bag (if recording) is finalised when this returns. ``configs`` are what
+    :func:`preflight` returned (``None``: it is called here); :class:`StackError` if it refuses.
+
+    The nodes die with the thread that calls this (parent-death signal): call it from a thread
+    that outlives the flight."""
+    configs = preflight(stack) if configs is None else configs
+    domain_id, _ = run_domain_id()
     started = time.monotonic()
-    return (_fly_in_process if stack.in_process else _fly_processes)(stack, configs, progress, started)
+    result = (_fly_in_process if stack.in_process else _fly_processes)(stack, configs, progress, started, domain_id)
+    result.domain_id = domain_id
+    return result
 
 
-def _fly_in_process(stack: StackConfig, configs: dict[str, Any], progress, started: float) -> FlightResult:
-    rclpy.init()
+def _fly_in_process(stack: StackConfig, configs: dict[str, Any], progress: Callable[[Status], None] | None,
+                    started: float, domain_id: int) -> FlightResult:
+    rclpy.init(domain_id=domain_id)
     nodes: list[Node] = []
     try:
         executor = SingleThreadedExecutor()
@@ -247,8 +340,10 @@ def _fly_in_process(stack: StackConfig, configs: dict[str, Any], progress, start
             executor.add_node(node)
         deadline = started + stack.flight_timeout
         spin_until(executor, lambda: monitor.done or time.monotonic() > deadline)
+        timed_out = time.monotonic() > deadline  # else an interrupt (SIGINT/SIGTERM shut the context down)
         _settle(executor, monitor)
-        return _result(monitor, stack, started, reason="interrupted or flight_timeout reached")
+        return _result(monitor, stack, started, reason=f"no outcome within {stack.flight_timeout:g} s wall clock"
+                       if timed_out else INTERRUPTED_REASON)
     finally:
         for node in reversed(nodes):
             closer = getattr(node, "close", None)
@@ -258,25 +353,65 @@ def _fly_in_process(stack: StackConfig, configs: dict[str, Any], progress, start
         rclpy.try_shutdown()
 
 
-class ProcessGroup:
-    """The stack's node processes; stops them with SIGINT, then SIGTERM, then SIGKILL."""
+_PR_SET_PDEATHSIG = 1  # linux/prctl.h
+_LIBC = ctypes.CDLL(None, use_errno=True)
 
-    def __init__(self, stack: StackConfig, configs: dict[str, Any]) -> None:
+
+def _die_with(launcher_pid: int) -> Callable[[], None]:
+    """A ``preexec_fn`` that makes the child die (SIGKILL) with the launcher thread that starts it
+    (``prctl(PR_SET_PDEATHSIG)``, Linux; kept across exec, so across the wheels' re-exec too); a
+    child whose launcher died before that took hold exits at once."""
+    def preexec() -> None:
+        _LIBC.prctl(_PR_SET_PDEATHSIG, int(signal.SIGKILL), 0, 0, 0)
+        if os.getppid() != launcher_pid:
+            os._exit(1)
+    return preexec
+
+
+def how_it_ended(code: int) -> str:
+    """A process's exit status in words: ``signal 9`` or ``exit code 1``."""
+    return f"signal {-code}" if code < 0 else f"exit code {code}"
+
+
+class ProcessGroup:
+    """The stack's node processes, each in a session of its own (a terminal's Ctrl-C reaches the
+    launcher only, which stops them in order) and killed by the kernel when the launcher dies; in
+    ROS domain ``domain_id`` (``None``: the inherited environment's). Stops them with SIGINT, then
+    SIGTERM, then SIGKILL."""
+
+    def __init__(self, stack: StackConfig, configs: dict[str, Any], domain_id: int | None = None) -> None:
         self.log_dir = stack.out / "logs"
         self.log_dir.mkdir(parents=True, exist_ok=True)
         self.procs: dict[str, subprocess.Popen] = {}
+        self.stopping: set[str] = set()  # roles the launcher has begun to stop
+        self.deaths: dict[str, int] = {}  # role -> exit code of each node that exited before that
         env = {**os.environ, "PYTHONUNBUFFERED": "1", "OMP_NUM_THREADS": os.environ.get("OMP_NUM_THREADS", "1")}
+        if domain_id is not None:
+            env[DOMAIN_ID] = str(domain_id)
         for role in (RECORDER, MISSION, POLICY, OBSERVATION, SIM):
             if role in configs:
-                log = (self.log_dir / f"{role}.log").open("w")
+                log = (self.log_dir / f"{role}.log").open("x")  # a run's logs are never overwritten
                 self.procs[role] = subprocess.Popen(
                     [sys.executable, "-m", MODULES[role], *config_arguments(configs[role])],
-                    stdout=log, stderr=subprocess.STDOUT, env=env, start_new_session=True)
+                    stdout=log, stderr=subprocess.STDOUT, env=env, start_new_session=True,
+                    preexec_fn=_die_with(os.getpid()))
                 log.close()
 
-    def dead(self) -> dict[str, int]:
-        """Nodes that exited, with their exit codes."""
-        return {role: p.returncode for role, p in self.procs.items() if p.poll() is not None}
+    def died(self) -> dict[str, int]:
+        """Nodes that exited before the launcher began to stop them, with their exit codes."""
+        for role, p in self.procs.items():
+            if role not in self.stopping and role not in self.deaths and p.poll() is not None:
+                self.deaths[role] = p.returncode
+        return dict(self.deaths)
+
+    def death_report(self, roles: dict[str, int], log_lines: int) -> str:
+        """``simulator node died (signal 9)`` for each of ``roles`` (role -> exit code), with the
+        last ``log_lines`` lines of the log of each that exited by itself."""
+        parts = []
+        for role, code in roles.items():
+            tail = self.log_tail(role, log_lines) if code >= 0 and log_lines else ""
+            parts.append(f"{NODE_NAMES[role]} node died ({how_it_ended(code)})" + (f": {one_line(tail)}" if tail else ""))
+        return "; ".join(parts)
 
     def log_tail(self, role: str, lines: int = 8) -> str:
         text = (self.log_dir / f"{role}.log").read_text(errors="replace").strip().splitlines()
@@ -288,6 +423,8 @@ class ProcessGroup:
             self.stop([r for r in self.procs if r != RECORDER], grace)
             self.stop([r for r in self.procs if r == RECORDER], 2 * grace)
             return
+        self.died()
+        self.stopping.update(roles)
         running = [self.procs[r] for r in roles if self.procs[r].poll() is None]
         for sig, wait in ((signal.SIGINT, grace), (signal.SIGTERM, grace), (signal.SIGKILL, grace)):
             for p in running:
@@ -299,14 +436,30 @@ class ProcessGroup:
             if all(p.poll() is not None for p in running):
                 return
 
+    def clean_shared_memory(self) -> None:
+        """After a node was killed (it cannot unlink its Fast DDS segments): ``fastdds shm clean``,
+        which removes only segments and ports whose lock no live process holds."""
+        if any(code is not None and code < 0 for code in self.exit_codes().values()) and FASTDDS_TOOL.exists():
+            subprocess.run([sys.executable, str(FASTDDS_TOOL), "shm", "clean"], capture_output=True, timeout=60)
+
     def exit_codes(self) -> dict[str, int | None]:
         return {role: p.poll() for role, p in self.procs.items()}
 
 
-def _fly_processes(stack: StackConfig, configs: dict[str, Any], progress, started: float) -> FlightResult:
-    group = ProcessGroup(stack, configs)
-    reason = "interrupted"
-    rclpy.init()
+def _repair_bag(stack: StackConfig) -> str:
+    """What became of the bag a dead recorder left: repaired where it lies, or why not."""
+    try:
+        counts = repair_in_place(stack.bag_path, TOPICS)
+    except BagError as exc:
+        return f"no bag to repair: {exc}"
+    return f"bag repaired from its MCAP file: {sum(counts.values())} messages kept"
+
+
+def _fly_processes(stack: StackConfig, configs: dict[str, Any], progress: Callable[[Status], None] | None,
+                   started: float, domain_id: int) -> FlightResult:
+    group = ProcessGroup(stack, configs, domain_id)
+    reason = INTERRUPTED_REASON
+    rclpy.init(domain_id=domain_id)
     try:
         monitor = Monitor(progress, stack.record)
         executor = SingleThreadedExecutor()
@@ -315,11 +468,14 @@ def _fly_processes(stack: StackConfig, configs: dict[str, Any], progress, starte
 
         def stop_waiting() -> bool:
             nonlocal reason
+            died = group.died()
+            if RECORDER in died:
+                monitor.expect_recorder = False  # the flight goes on; the launcher repairs its bag
             if monitor.done:
                 return True
-            dead = {r: c for r, c in group.dead().items() if r != RECORDER or c != 0}
-            if dead and monitor.flying_since is None:
-                reason = "; ".join(f"{r} exited with {c}: {group.log_tail(r, 3)}" for r, c in dead.items())
+            dead = {r: c for r, c in died.items() if r != RECORDER}
+            if dead:  # before the flight: with the tail of its log (why it did not start)
+                reason = group.death_report(dead, 0 if monitor.flying_since else 3)
                 return True
             if time.monotonic() > deadline:
                 reason = f"no outcome within {stack.flight_timeout:g} s wall clock"
@@ -327,13 +483,19 @@ def _fly_processes(stack: StackConfig, configs: dict[str, Any], progress, starte
             return False
 
         spin_until(executor, stop_waiting)
-        _settle(executor, monitor)
+        _settle(executor, monitor, give_up=lambda: SIM in group.died())
         result = _result(monitor, stack, started, reason)
         executor.remove_node(monitor)
         monitor.destroy_node()
     finally:
         rclpy.try_shutdown()
         group.stop()
+        group.clean_shared_memory()
+    died = group.died()
     result.exit_codes = group.exit_codes()
+    result.faults = [group.death_report({r: c}, 0) for r, c in died.items()]
+    if RECORDER in died:
+        result.recorder_died = True
+        result.faults.append(_repair_bag(stack))
     result.total_wall_s = time.monotonic() - started
     return result

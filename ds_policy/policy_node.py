@@ -20,6 +20,7 @@ import ds_msgs_py  # noqa: F401  (loopback discovery before rclpy loads)
 
 import time
 from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
 import torch
@@ -110,7 +111,7 @@ class PolicyNode(StackNode):
                 self.refusals += 1
                 self.last_refusal = str(exc)
                 self.get_logger().error(f"policy swap refused, still flying {self.policy.path.name}: {exc}")
-                self._publish_status("swap refused")
+                self._publish_status("swap refused", Path(str(param.value)).name)
                 return SetParametersResult(successful=False, reason=str(exc))
             self.policy = candidate
             self.action_map = ActionMap.from_metadata(candidate.metadata)
@@ -125,13 +126,15 @@ class PolicyNode(StackNode):
             raise PolicyFileError(f"{candidate.path}: its observation scaling differs from the flying policy's "
                                   "(the observation builder cannot change it in flight)")
 
-    def _publish_status(self, event: str) -> None:
+    def _publish_status(self, event: str, subject: str = "") -> None:
+        """``/ds/policy_status``: ``event`` and the file it concerns (``subject``; the flying one
+        by default, the refused one for a refused swap)."""
         level = DiagnosticStatus.ERROR if event in ("swap refused", "non-finite output") else DiagnosticStatus.OK
         values = {"event": event, "policy": str(self.policy.path), "observation_set": self.policy.observation_set,
                   "swaps": self.swaps, "refusals": self.refusals, "nonfinite_outputs": self.nonfinite,
                   "last_refusal": self.last_refusal}
         self.status_pub.publish(
-            pack_status(Status(level, POLICY_STATUS_NAME, f"{event}: {self.policy.path.name}", values)))
+            pack_status(Status(level, POLICY_STATUS_NAME, f"{event}: {subject or self.policy.path.name}", values)))
 
 
 def main(args: list[str] | None = None) -> int:

@@ -7,12 +7,12 @@ flying another checkpoint and report how its actions differ from the recorded on
 
 The policy node is the stack's own (:class:`ds_policy.policy_node.PolicyNode`), fed over DDS one
 observation at a time. Exits 0 when every action lies within the tolerances, 1 otherwise,
-2 when the policy cannot be loaded or does not fit the recorded observations.
+2 (one line on stderr) when the bag is missing, empty or holds no answered observations, or the
+policy cannot be loaded or does not fit them (ds_mission/exit_codes.py).
 """
 
 from __future__ import annotations
 
-import argparse
 import json
 import math
 
@@ -23,7 +23,8 @@ from rclpy.executors import SingleThreadedExecutor
 from rclpy.serialization import deserialize_message
 from sensor_msgs.msg import JointState
 
-from ds_mission.bag import read_bag
+from ds_mission.bag import BagError, read_bag
+from ds_mission.exit_codes import ArgumentParser, fail
 from ds_mission.replay import ObservationFeeder
 from ds_msgs_py.node_tools import config_overrides, spin_until
 from ds_msgs_py.topics import SIM, stamp_ns
@@ -46,7 +47,7 @@ def compare(recorded: np.ndarray, replayed: np.ndarray, tol_deg: float, tol_cl: 
 
 
 def main(argv: list[str] | None = None) -> int:
-    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p = ArgumentParser(description=__doc__)
     p.add_argument("bag")
     p.add_argument("--policy", required=True, help="policy file, shipped name or training checkpoint")
     p.add_argument("--tolerance-deg", type=float, default=1.0, help="allowed bank difference, deg")
@@ -55,17 +56,19 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--json", action="store_true")
     args = p.parse_args(argv)
     obs_msgs, recorded = [], []
-    for record in read_bag(args.bag, ["/ds/observation", "/ds/action"]):
-        if record.topic == "/ds/observation":
-            obs_msgs.append(deserialize_message(record.data, JointState))
-        else:
-            msg = record.decode()
-            recorded.append((stamp_ns(msg.header.stamp), msg.vector.x, msg.vector.y))
+    try:
+        for record in read_bag(args.bag, ["/ds/observation", "/ds/action"]):
+            if record.topic == "/ds/observation":
+                obs_msgs.append(deserialize_message(record.data, JointState))
+            else:
+                msg = record.decode()
+                recorded.append((stamp_ns(msg.header.stamp), msg.vector.x, msg.vector.y))
+    except BagError as exc:
+        return fail("compare_policy", exc)
     by_stamp = {s: (x, y) for s, x, y in recorded}
     obs_msgs = [m for m in obs_msgs if stamp_ns(m.header.stamp) in by_stamp]
     if not obs_msgs:
-        print(f"compare_policy: {args.bag} holds no answered observations")
-        return 2
+        return fail("compare_policy", f"{args.bag} holds no answered observations")
     reference = np.array([by_stamp[stamp_ns(m.header.stamp)] for m in obs_msgs])
     rclpy.init()
     try:
@@ -73,12 +76,10 @@ def main(argv: list[str] | None = None) -> int:
             # the feeder listens on /ds/action where the simulator would
             policy = PolicyNode(parameter_overrides=config_overrides(PolicyConfig(policy=args.policy, roles=(SIM,))))
         except SystemExit as exc:
-            print(f"compare_policy: {exc}")
-            return 2
+            return fail("compare_policy", exc)
         if tuple(obs_msgs[0].name) != policy.spec.features:
-            print(f"compare_policy: the bag's observations are {list(obs_msgs[0].name)}, "
-                  f"the policy takes {list(policy.spec.features)}")
-            return 2
+            return fail("compare_policy", f"the bag's observations are {list(obs_msgs[0].name)}, "
+                        f"the policy takes {list(policy.spec.features)}")
         feeder = ObservationFeeder(obs_msgs, args.answer_timeout)
         executor = SingleThreadedExecutor()
         executor.add_node(policy)

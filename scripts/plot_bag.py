@@ -5,12 +5,12 @@
     python scripts/plot_bag.py BAG --out flight.png
 
 Works on bags cut short too (the recoverable part is plotted). Needs no ROS: the bag is read
-with rosbags / mcap and decoded with the rosbags type store.
+with rosbags / mcap and decoded with the rosbags type store. Exits 2 (one line on stderr) for a
+missing or empty bag or one without states (ds_mission/exit_codes.py).
 """
 
 from __future__ import annotations
 
-import argparse
 import json
 from pathlib import Path
 
@@ -20,7 +20,8 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-from ds_mission.bag import read_bag  # noqa: E402
+from ds_mission.bag import BagError, read_bag  # noqa: E402
+from ds_mission.exit_codes import ArgumentParser, fail  # noqa: E402
 from ds_sim.config import EnvConfig  # noqa: E402
 from ds_sim.dynamics import energy  # noqa: E402
 
@@ -37,7 +38,7 @@ def load(bag: str | Path) -> tuple[np.ndarray, dict, dict]:
         else:
             status = {kv.key: kv.value for kv in msg.values}
     if not rows:
-        raise SystemExit(f"plot_bag: {bag} holds no /ds/state_vector messages")
+        raise BagError(f"{bag} holds no /ds/state_vector messages")
     return np.array(rows), mission, status
 
 
@@ -79,13 +80,16 @@ def plot(bag: str | Path, out: Path) -> Path:
 
 
 def main(argv: list[str] | None = None) -> int:
-    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p = ArgumentParser(description=__doc__)
     p.add_argument("bag")
     p.add_argument("--out", type=Path, help="PNG path (default <bag>/flight.png)")
     args = p.parse_args(argv)
     bag = Path(args.bag)
     out = args.out or (bag if bag.is_dir() else bag.parent) / "flight.png"
-    print(plot(bag, out))
+    try:
+        print(plot(bag, out))
+    except BagError as exc:
+        return fail("plot_bag", exc)
     return 0
 
 

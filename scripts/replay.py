@@ -7,24 +7,26 @@
 
 A bag cut short (a recording killed with SIGKILL) plays up to the cut. ``--fast`` publishes as
 fast as possible: subscribers with short queues may drop messages; use ``--rate`` to be faithful.
+Exits 0 when everything was published, 2 (one line on stderr) for a missing, empty or
+message-less bag (ds_mission/exit_codes.py).
 """
 
 from __future__ import annotations
 
-import argparse
 import time
 
 import ds_msgs_py  # noqa: F401  (loopback discovery before rclpy loads)
 import rclpy
 from rclpy.executors import SingleThreadedExecutor
 
-from ds_mission.bag import is_finalized, read_bag
+from ds_mission.bag import BagError, is_finalized, read_bag
+from ds_mission.exit_codes import ArgumentParser, fail
 from ds_mission.replay import BagPlayer
 from ds_msgs_py.node_tools import spin_until
 
 
 def main(argv: list[str] | None = None) -> int:
-    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p = ArgumentParser(description=__doc__)
     p.add_argument("bag", help="rosbag2 directory (or its .mcap file)")
     timing = p.add_mutually_exclusive_group()
     timing.add_argument("--rate", type=float, default=1.0, help="playback speed factor (1 = original timing)")
@@ -35,10 +37,12 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--delivery-timeout", type=float, default=30.0,
                    help="s to wait at the end for subscribers to acknowledge everything")
     args = p.parse_args(argv)
-    records = list(read_bag(args.bag, args.topics))
+    try:
+        records = list(read_bag(args.bag, args.topics))
+    except BagError as exc:
+        return fail("replay", exc)
     if not records:
-        print(f"replay: {args.bag} holds no messages" + (f" on {args.topics}" if args.topics else ""))
-        return 1
+        return fail("replay", f"{args.bag} holds no messages" + (f" on {args.topics}" if args.topics else ""))
     span = (records[-1].log_time_ns - records[0].log_time_ns) * 1e-9
     cut = "" if is_finalized(args.bag) else ", cut short"
     print(f"replaying {len(records)} messages ({span:.2f} s recorded{cut}) "

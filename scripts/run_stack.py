@@ -6,28 +6,43 @@
     python scripts/run_stack.py --mode realtime --rtf 2 --no-record
     python scripts/run_stack.py --in-process         # all nodes in one process, one executor
 
+Everything given is checked before any process starts (a one-line reason on stderr, exit 2).
 Exits 0 when the mission succeeds, 1 on a crash or timeout, 2 when the stack cannot fly
-(bad policy file, a node that does not start), 130 on Ctrl-C, which stops every node and
-leaves a valid bag.
-Node logs go to OUT/logs/, the bag to OUT/bag/ (OUT defaults to runs/stack/<date-time>).
+(refused input, a node that died, no outcome), 3 when the recorder died (the bag is repaired),
+130 on Ctrl-C, which stops every node and leaves a valid bag (ds_mission/exit_codes.py).
+Node logs go to OUT/logs/, the bag to OUT/bag/ (OUT defaults to runs/stack/<date-time>; an
+existing run is never overwritten). Without ROS_DOMAIN_ID the run flies in a fresh ROS domain.
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+from typing import Any
 import sys
 import time
 from pathlib import Path
 
 import ds_msgs_py  # noqa: F401  (loopback discovery before rclpy loads)
-from ds_mission.stack import StackConfig, fly
+from ds_mission.exit_codes import INTERRUPTED, ArgumentParser, fail
+from ds_mission.stack import StackConfig, StackError, fly, preflight
 from ds_msgs_py.topics import Status
-from ds_policy.policy_file import POLICY_DIR, PolicyFileError, resolve_policy_path
+from ds_policy.policy_file import POLICY_DIR
+
+
+def json_object(text: str) -> dict[str, Any]:
+    """``--options``: a JSON object."""
+    try:
+        value = json.loads(text)
+    except json.JSONDecodeError as exc:
+        raise argparse.ArgumentTypeError(f"not JSON: {exc}") from None
+    if not isinstance(value, dict):
+        raise argparse.ArgumentTypeError(f"must be a JSON object {{...}}, got {type(value).__name__}: {text}")
+    return value
 
 
 def parse_args(argv: list[str] | None) -> argparse.Namespace:
-    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p = ArgumentParser(description=__doc__)
     p.add_argument("--policy", default="default", help="policy file, shipped name or training checkpoint (.ckpt)")
     p.add_argument("--mode", choices=("lockstep", "realtime"), default="lockstep")
     p.add_argument("--rtf", type=float, default=1.0, help="real-time factor in realtime mode")
@@ -43,7 +58,7 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
     m.add_argument("--distance", type=float, help="target distance, m")
     m.add_argument("--moving-target", action="store_true", help="the paper's moving target")
     m.add_argument("--noise", type=float, default=0.0, help="observation noise std (normalised observation)")
-    m.add_argument("--options", type=json.loads, default={}, help="further env reset options as JSON")
+    m.add_argument("--options", type=json_object, default={}, help="further env reset options as JSON")
     m.add_argument("--max-decisions", type=int, help="timeout N (default the env's 2000)")
     t = p.add_argument_group("timing and faults")
     t.add_argument("--answer-timeout", type=float, default=5.0, help="lockstep: s wall clock to wait for an action")
@@ -65,7 +80,7 @@ def stack_config(args: argparse.Namespace) -> StackConfig:
         env["moving_target"] = {}
     if args.noise:
         env["obs_noise"] = args.noise
-    if args.max_decisions:
+    if args.max_decisions is not None:
         env["max_decisions"] = args.max_decisions
     out = args.out or Path("runs/stack") / time.strftime("%Y%m%d_%H%M%S")
     return StackConfig(policy=args.policy, mode=args.mode, rtf=args.rtf, seed=args.seed, options=options, env=env,
@@ -93,31 +108,29 @@ class Progress:
 
 def main(argv: list[str] | None = None) -> int:
     args = parse_args(argv)
-    try:
-        resolve_policy_path(args.policy)
-    except PolicyFileError as exc:
-        if args.policy == "default":
-            print(f"run_stack: the shipped policy {POLICY_DIR / 'default.pt'} does not exist yet (no trained "
-                  "policy has been shipped); fly another one with --policy PATH", file=sys.stderr)
-        else:
-            print(f"run_stack: {exc}", file=sys.stderr)
-        return 2
+    if args.policy == "default" and not (POLICY_DIR / "default.pt").exists():
+        return fail("run_stack", f"the shipped policy {POLICY_DIR / 'default.pt'} does not exist yet (no trained "
+                    "policy has been shipped); fly another one with --policy PATH")
     stack = stack_config(args)
+    try:
+        configs = preflight(stack)
+    except StackError as exc:
+        return fail("run_stack", exc)
     print(f"flying {args.policy} ({stack.mode}{f' x{stack.rtf:g}' if stack.mode == 'realtime' else ''}, "
           f"{'one process' if stack.in_process else 'separate processes'}, "
           f"{'recording to ' + str(stack.bag_path) if stack.record else 'not recording'})", flush=True)
     try:
-        result = fly(stack, None if args.quiet else Progress())
-    except SystemExit as exc:
-        print(f"run_stack: {exc}", file=sys.stderr)
-        return 2
+        result = fly(stack, None if args.quiet else Progress(), configs)
+    except StackError as exc:
+        return fail("run_stack", exc)
     print(result.summary())
     if args.json:
         print(json.dumps(result.to_dict()))
-    if result.outcome == "aborted":
-        return 130 if result.reason == "interrupted" else 2
-    return 0 if result.outcome == "success" else 1
+    return result.exit_code()
 
 
 if __name__ == "__main__":
-    raise SystemExit(main())
+    try:
+        raise SystemExit(main())
+    except KeyboardInterrupt:  # before rclpy took over SIGINT (while the policy loads)
+        raise SystemExit(INTERRUPTED) from None

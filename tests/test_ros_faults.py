@@ -14,7 +14,7 @@ import numpy as np
 import pytest
 import torch
 
-from ds_mission.bag import is_finalized
+from ds_mission.bag import is_finalized, read_bag
 from ds_mission.stack import StackConfig
 from ds_policy.stand_in import StandInActor, export_stand_in
 from ds_sim.actions import ActionMap
@@ -93,6 +93,9 @@ def test_policy_swap_mid_flight_refuses_bad_files_and_flies_on(tmp_path, policie
     ros = bag_flight(tmp_path / "bag")
     final = ros.policy_status[-1]
     assert (final["swaps"], final["refusals"]) == ("1", "3") and final["policy"].endswith("b.pt")
+    refused = [r.decode().message for r in read_bag(tmp_path / "bag", ["/ds/policy_status"])
+               if r.decode().message.startswith("swap refused")]
+    assert refused == ["swap refused: corrupt.pt", "swap refused: e2.pt", "swap refused: missing.pt"]
     by_a, by_b = controls_of(policies["a"], ros.observations), controls_of(policies["b"], ros.observations)
     from_a = np.all(ros.actions == by_a[: len(ros.actions)], axis=1)
     from_b = np.all(ros.actions == by_b[: len(ros.actions)], axis=1)
