@@ -26,8 +26,8 @@ import numpy as np
 from ds_mission.analysis.optimal_control.config import SolverSettings
 from ds_mission.analysis.optimal_control.problem import PERIOD_SCALE, STATE_SCALE, CollocationNLP, cached_nlp
 from ds_sim.config import EnvConfig
-from ds_sim.dynamics import STATE_NAMES
-from ds_sim.wind import logistic_profile
+from ds_sim.dynamics import STATE_NAMES, AeroControls, euler_step
+from ds_sim.wind import LogisticShear, WindParams, logistic_profile
 
 SUCCEEDED = ("Solve_Succeeded", "Solved_To_Acceptable_Level")
 
@@ -136,13 +136,11 @@ def initial_guess(nlp: CollocationNLP, wind: WindCase, psi_t_deg: float, period_
     vy = u * np.cos(theta) * np.sin(psi) + speed * math.sin(psi_w)
     x, y = (np.concatenate([[0.0], np.cumsum(0.5 * (r[1:] + r[:-1]) * np.diff(times))]) for r in (vx, vy))
     states = np.stack([u, theta, psi, x, y, z]) / STATE_SCALE[:, None]
-    n_end = lay.intervals + 1
     is_end = np.zeros(times.size, dtype=bool)
     is_end[:: lay.degree + 1] = True
     vector = np.zeros(lay.size)
     vector[lay.ends] = states[:, is_end].T.ravel()
     vector[lay.inner] = states[:, ~is_end].T.ravel()
-    assert is_end.sum() == n_end
     vector[lay.controls] = np.tile([0.0, 1.0], lay.intervals)
     vector[lay.period] = period_s / PERIOD_SCALE
     vector[lay.w_ref] = wind.w_ref
@@ -322,9 +320,6 @@ def fly_open_loop(cycle: Cycle, config: EnvConfig = EnvConfig(), periods: float 
     """Fly the cycle's held controls (each interval's (phi, C_L)) in ``ds_sim``'s integrator
     (explicit Euler at t_sim, the logistic layer) from its first state for ``periods`` periods.
     Returns times (s) and states (6, steps + 1); the last step is shortened to end on time."""
-    from ds_sim.dynamics import AeroControls, euler_step
-    from ds_sim.wind import LogisticShear, WindParams
-
     if not cycle.ok:
         raise ValueError(f"cannot fly a cycle whose solve is {cycle.status!r}")
     glider = config.glider
@@ -349,9 +344,6 @@ def interval_defects(cycle: Cycle, config: EnvConfig) -> np.ndarray:
     """Each interval flown in ``ds_sim``'s integrator (explicit Euler at t_sim, the last step
     shortened) from the collocation's state at its start under its held controls, minus the
     collocation's state at its end: shape (6, N), all intervals at once."""
-    from ds_sim.dynamics import AeroControls, euler_step
-    from ds_sim.wind import LogisticShear, WindParams
-
     glider, n = config.glider, cycle.interval_bank.size
     w = cycle.wind
     params = WindParams(*(np.full(n, v) for v in (w.w_ref, w.delta, w.z0, math.radians(w.psi_w_deg))))

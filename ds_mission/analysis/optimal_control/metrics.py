@@ -39,8 +39,8 @@ def efficiencies(cycle: Cycle, config: EnvConfig = EnvConfig()) -> tuple[float, 
     heading = math.radians(cycle.wind.psi_w_deg + cycle.psi_t_deg)
     v_net = kin.vx * math.cos(heading) + kin.vy * math.sin(heading)
     v_h = np.hypot(kin.vx, kin.vy)
-    integral = lambda f: float(np.trapezoid(f, cycle.t))  # noqa: E731
-    return integral(harvest_rate(kin, g)) / integral(drag_power), integral(v_net) / integral(v_h)
+    harvest, drag, net, path = (float(np.trapezoid(f, cycle.t)) for f in (harvest_rate(kin, g), drag_power, v_net, v_h))
+    return harvest / drag, net / path
 
 
 def ground_speed_samples(cycle: Cycle) -> tuple[np.ndarray, np.ndarray]:
