@@ -139,7 +139,9 @@ def test_command_module_exit_status_and_layering():
 
 def test_cycle_tracker_flies_a_mission_through_the_evaluation_path():
     """``--policy cycle-tracker`` resolves to the privileged planner, and it flies a mission of
-    the test distribution (seed 10: psi_t 24 deg, w_ref 19.4 m/s) to the target."""
+    the test distribution (seed 10: psi_t 24 deg, w_ref 19.4 m/s) to the target; a second
+    batch flies it again exactly (plans live for one batch, so results do not depend on what a
+    worker flew before)."""
     from ds_mission.analysis.evaluation import evaluation_config, resolve_policy
     from ds_sim.rollout import run_batch
 
@@ -149,3 +151,6 @@ def test_cycle_tracker_flies_a_mission_through_the_evaluation_path():
     assert evaluation.episodes.outcome.tolist() == ["success"]
     flight = evaluation.flight(0)
     assert flight["z"].min() >= CONFIG.z_min
+    again = run_batch(handle.act, evaluation_config(handle), [10], record=True).flight(0)
+    for name in ("u", "z", "bank", "lift_coefficient"):
+        np.testing.assert_array_equal(again[name], flight[name])

@@ -25,7 +25,10 @@ It is a *privileged* controller (``privileged = True``): ``ds_sim.rollout`` call
 ``tracker(obs, flight)`` with a ``FlightView`` (true state, time, target, wind parameters,
 config) and it returns actions (k, 2) in [-1, 1] through ``ds_sim.actions.ActionMap``.
 Episodes are told apart by their wind parameters (continuous draws) and a time that restarts.
-With observation noise in the config (and ``TrackerSettings.noise_model``), what it senses is
+Plans live for one batch: a call where every episode is at t = 0 (a batch's first decision)
+clears them and reseeds the noise generator from the missions, so a batch's flights depend on
+its missions only and an evaluation is reproducible for its seed and batch size whatever the
+number of workers (the evaluation protocol). With observation noise in the config (and ``TrackerSettings.noise_model``), what it senses is
 perturbed by the environment's noise model mapped onto the quantities it uses
 (docs/optimal-control.md, "Observation noise").
 """
@@ -231,6 +234,7 @@ class CycleTracker:
 
     def __init__(self, settings: TrackerSettings = TrackerSettings(), seed: int = 0) -> None:
         self.settings = settings
+        self.seed = seed
         self.rng = np.random.default_rng(seed)
         self.__name__ = "cycle-tracker"
         self._caches: dict[tuple, PlanCache] = {}
@@ -246,11 +250,13 @@ class CycleTracker:
 
     @property
     def solves(self) -> tuple[int, int]:
-        """(solves, failed solves) so far, cycles and entries."""
+        """(solves, failed solves) in this batch, cycles and entries."""
         return (sum(c.solves for c in self._caches.values()), sum(c.failures for c in self._caches.values()))
 
     def __call__(self, obs: np.ndarray, flight: Any) -> np.ndarray:
         config: EnvConfig = flight.config
+        if not np.any(flight.time):
+            self.start_batch(flight)
         sensed = self.sense(flight)
         cache = self.cache(config)
         glider = config.glider
@@ -268,6 +274,13 @@ class CycleTracker:
                 bank[i], lift[i] = command
         bank, lift = self.guard(sensed.state, bank, lift, config)
         return np.clip(ActionMap.from_glider(glider).to_action(bank, lift), -1.0, 1.0)
+
+    def start_batch(self, flight: Any) -> None:
+        """Forget every plan and episode; reseed the noise from the batch's missions (z0 draws)."""
+        self._caches.clear()
+        self._memory.clear()
+        draws = np.round(np.asarray(flight.wind_params.z0, dtype=float) * 1e6).astype(np.int64)
+        self.rng = np.random.default_rng([self.seed, *draws.tolist()])
 
     def _episode(self, key: tuple[float, ...], time: float) -> Memory:
         memory = self._memory.get(key)
