@@ -8,16 +8,19 @@
 A bag cut short (a recording killed with SIGKILL) plays up to the cut. ``--fast`` publishes as
 fast as possible: subscribers with short queues may drop messages; use ``--rate`` to be faithful.
 Exits 0 when everything was published, 2 (one line on stderr) for a missing, empty or
-message-less bag (ds_mission/exit_codes.py).
+message-less bag (ds_mission/exit_codes.py). When stderr is a terminal, a tqdm bar there counts the
+messages published.
 """
 
 from __future__ import annotations
 
+import sys
 import time
 
 import ds_msgs_py  # noqa: F401  (loopback discovery before rclpy loads)
 import rclpy
 from rclpy.executors import SingleThreadedExecutor
+from tqdm import tqdm
 
 from ds_mission.bag import BagError, is_finalized, read_bag
 from ds_mission.exit_codes import ArgumentParser, fail
@@ -53,7 +56,12 @@ def main(argv: list[str] | None = None) -> int:
         executor = SingleThreadedExecutor()
         executor.add_node(player)
         started = time.monotonic()
-        spin_until(executor, player.finished, timeout_sec=0.001)
+        with tqdm(total=len(records), unit="msg", leave=False, disable=not sys.stderr.isatty()) as bar:
+            def finished() -> bool:
+                bar.update(player.index - bar.n)
+                return player.finished()
+
+            spin_until(executor, finished, timeout_sec=0.001)
         delivered = player.wait_for_delivery(args.delivery_timeout)
         print(f"published {player.index} messages in {time.monotonic() - started:.2f} s"
               + ("" if delivered else f"; not all acknowledged within {args.delivery_timeout:g} s"))
