@@ -33,8 +33,9 @@ setup(
         "ray[default]==2.61.0",
         "tensorboard==2.22.0",
         "pyyaml>=6",
+        "foxglove-sdk==0.30.3",
     ],
-    extras_require={"test": ["pytest>=8", "stable-baselines3==2.9.2", "moviepy==2.2.1"]},
+    extras_require={"test": ["pytest>=8", "stable-baselines3==2.9.2", "moviepy==2.2.1", "websockets==17.4"]},
     entry_points={
         "console_scripts": [
             "ds-sim-node = ds_sim.sim_node:main",
@@ -42,6 +43,7 @@ setup(
             "ds-policy-node = ds_policy.policy_node:main",
             "ds-mission-node = ds_mission.mission_node:main",
             "ds-recorder = ds_mission.recorder:main",
+            "ds-foxglove-live = ds_mission.foxglove_live:main",
         ],
     },
 )

@@ -7,8 +7,10 @@ env configuration (moving target, observation noise, observation set, N ...). Th
 ``seed``, ``options`` and ``config`` give it, or ``mission_file`` (a JSON file with those keys).
 
 Publishes ``/ds/mission`` (latched JSON the simulator and the observation builder start from),
-``/ds/target`` (at the start; every decision for a moving target) and ``/ds/mission_status``
-(latched; progress every ``status_period`` decisions, every change of autopilot, the outcome).
+``/ds/target`` (at the start; every decision for a moving target), ``/ds/mission_status``
+(latched; progress every ``status_period`` decisions, every change of autopilot, the outcome)
+and the drawing of the flight (:mod:`ds_mission.viz`): ``/ds/path`` every ``path_every``
+decisions, ``/ds/markers`` (target, shear layer, wind), ``/ds/energy`` every decision.
 The observation noise of the paper's generalization setup is asked for through the mission
 (``config.obs_noise``): the observation builder injects it with the env's own random draws.
 Success, crash and timeout are judged from ``/ds/state_vector`` by :class:`MissionJudge`, exactly
@@ -29,6 +31,7 @@ from typing import Any
 from diagnostic_msgs.msg import DiagnosticStatus
 
 from ds_mission.judge import MissionJudge, Verdict
+from ds_mission.viz import FlightDrawing, energy_vector, mission_markers
 from ds_msgs_py.node_tools import StackNode, declare_config, publisher, run_node, subscription
 from ds_msgs_py.topics import (
     MISSION_STATUS_NAME,
@@ -61,6 +64,7 @@ class MissionConfig:
     config: str = "{}"  # JSON: make_config keyword arguments (moving_target, obs_noise, max_decisions, ...)
     mission_file: str = ""  # JSON file with "seed", "options", "config"; overrides the three above
     status_period: int = 10  # decisions between progress statuses
+    path_every: int = 8  # decisions between /ds/path messages (the drawing, ds_mission/viz.py)
 
 
 @dataclass(frozen=True)
@@ -107,8 +111,12 @@ class MissionNode(StackNode):
         self.mission = Mission(self.cfg.episode, plan.seed, plan.options, env_config.to_dict(),
                                self.judge.target, self.judge.target_velocity)
         self.moving = self.judge.target_velocity != (0.0, 0.0)
-        self.pubs = {name: publisher(self, name)
-                     for name in ("/ds/mission", "/ds/target", "/ds/mission_status")}
+        self.pubs = {name: publisher(self, name) for name in
+                     ("/ds/mission", "/ds/target", "/ds/mission_status", "/ds/path", "/ds/markers", "/ds/energy")}
+        try:
+            self.drawing = FlightDrawing(self.cfg.path_every)
+        except ValueError as exc:
+            raise SystemExit(f"ds_mission: {exc}") from None
         self.verdict: Verdict | None = None
         b = self.judge.batch.episodes
         self.last = StateSample(self.judge.initial_state, float(b.bank[0]), float(b.lift_coefficient[0]), 0.0, 0)
@@ -117,6 +125,7 @@ class MissionNode(StackNode):
         subscription(self, "/ds/sim_status", self._on_sim_status)
         self.pubs["/ds/mission"].publish(pack_mission(self.mission))
         self.pubs["/ds/target"].publish(pack_target(0.0, *self.mission.target))
+        self.pubs["/ds/markers"].publish(mission_markers(self.mission, self.judge, 0.0))
         tx, ty = self.mission.target
         self.get_logger().info(
             f"mission {self.cfg.episode}: seed {plan.seed}, "
@@ -139,10 +148,20 @@ class MissionNode(StackNode):
         decision_step = sample.step % self.judge.k == 0
         if self.moving and decision_step:
             self.pubs["/ds/target"].publish(pack_target(sample.time, *self.judge.target_at(sample.time)))
+        if decision_step or verdict is not None:
+            self._draw(sample, verdict is not None)
         if verdict is not None:
             self._conclude(verdict)
         elif decision_step and (sample.step // self.judge.k) % self.cfg.status_period == 0:
             self._publish_status("flying")
+
+    def _draw(self, sample: StateSample, ended: bool) -> None:
+        """Energy every decision; the path (and a moving target's marker) when it is due."""
+        self.pubs["/ds/energy"].publish(energy_vector(sample, self.judge))
+        if self.drawing.add(sample, sample.step // self.judge.k, ended):
+            self.pubs["/ds/path"].publish(self.drawing.path)
+            if self.moving:
+                self.pubs["/ds/markers"].publish(mission_markers(self.mission, self.judge, sample.time))
 
     def _on_sim_status(self, msg) -> None:
         try:

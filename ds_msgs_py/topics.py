@@ -23,11 +23,12 @@ import numpy as np
 from builtin_interfaces.msg import Time
 from diagnostic_msgs.msg import DiagnosticStatus, KeyValue
 from geometry_msgs.msg import PointStamped, Vector3Stamped
-from nav_msgs.msg import Odometry
+from nav_msgs.msg import Odometry, Path
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray, MultiArrayDimension, String
+from visualization_msgs.msg import MarkerArray
 
 from ds_sim.actions import ActionMap
 
@@ -111,6 +112,12 @@ TOPICS: dict[str, TopicSpec] = _topics(
               "mission description (JSON): seed, reset options, env config, target, noise"),
     TopicSpec("/ds/target", PointStamped, LATCHED_QOS, MISSION, (RECORDER,),
               "target position (m, world) at the stamp"),
+    TopicSpec("/ds/path", Path, STREAM_QOS, MISSION, (RECORDER,),
+              "the 3-D path flown so far (world), a pose per decision, every path_every decisions and at the end"),
+    TopicSpec("/ds/markers", MarkerArray, LATCHED_QOS, MISSION, (RECORDER,),
+              "target with its success radius, shear layer z0 +- 2 delta, wind arrow (world)"),
+    TopicSpec("/ds/energy", Vector3Stamped, STREAM_QOS, MISSION, (RECORDER,),
+              "x = air-relative energy e, y = e_k, z = e_p (J), every decision"),
     TopicSpec("/ds/mission_status", DiagnosticStatus, LATCHED_QOS, MISSION, (RECORDER,),
               "outcome, episode, time, distance, energy gained, autopilot and reason"),
     TopicSpec("/ds/recorder_status", DiagnosticStatus, LATCHED_QOS, RECORDER, (),

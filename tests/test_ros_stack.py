@@ -71,8 +71,10 @@ def test_bag_holds_every_topic_at_its_rate_and_opens_with_both_readers(process_f
     assert set(ros.counts) == {name for name, spec in TOPICS.items() if spec.publisher != "recorder"}
     for topic in ("/clock", "/ds/state", "/ds/state_vector", "/ds/wind", "/ds/wind_gradient"):
         assert ros.counts[topic] == 4 * decisions + 1, topic  # the reset state, then k = 4 per decision
-    for topic in ("/ds/observation", "/ds/action", "/ds/policy_latency"):
+    for topic in ("/ds/observation", "/ds/action", "/ds/policy_latency", "/ds/energy"):
         assert ros.counts[topic] == decisions + 1, topic  # the last observation is the final state's
+    assert ros.counts["/ds/path"] == decisions // 8 + 1 + (decisions % 8 != 0)  # every path_every and the end
+    assert ros.counts["/ds/markers"] == 1  # a static target
     total = sum(ros.counts.values())
     with Reader(bag) as reader:
         assert reader.message_count == total
