@@ -62,7 +62,7 @@ def test_map_layout_and_occupancy():
 
 def test_mean_std():
     assert mean_std([0.95, 0.97]) == pytest.approx({"mean": 0.96, "std": np.std([0.95, 0.97], ddof=1), "n": 2})
-    assert mean_std([0.5])["std"] == 0.0
+    assert mean_std([0.5]) == {"mean": 0.5, "std": None, "n": 1}  # one value has no spread
 
 
 def _same(a: Episodes, b: Episodes) -> bool:
@@ -158,6 +158,7 @@ def test_cli_test_suite_writes_report(tmp_path, capsys):
     assert test["policies"][0]["success"]["count"] == direct["success"]["count"]
     md = (out / "report.md").read_text()
     assert "97.3 %" in md and "test_outcomes_by_bin.png" in md
+    assert "(+- 0.0 %; 2 policies x 16 episodes)" in md  # two policies: a spread, here none
     assert (out / "test_outcomes_by_bin.png").stat().st_size > 0
     assert "[test]" in capsys.readouterr().out  # progress lines
 

@@ -17,12 +17,14 @@ from ds_mission.analysis.control_law import control_maps, control_samples
 from ds_mission.analysis.evaluation import outcome_maps, outcomes_by_bin, resolve_policy
 from ds_sim.rollout import evaluate
 from ds_mission.analysis.generalization import (envelope, envelope_samples, eta_epsilon_density, eta_epsilon_samples,
-                                       keyed_grid, psi_t_grid, rate_curve)
+                                                example_cells, example_flights, harmonic_field, keyed_grid,
+                                                psi_t_grid, rate_curve)
 from ds_mission.analysis.parallel import Cell, run_cells
 from ds_mission.analysis.phases import example_flight, phase_maps, phase_table
 from ds_mission.analysis.report import write_report
 from ds_mission.analysis.suites import SUITE_FUNCTIONS, SuiteRun
 from ds_sim.config import WindModulation, make_config
+from ds_sim.wind import ModulatedLogisticShear, WindParams
 
 torch.set_num_threads(1)
 STEER = baseline_policy()
@@ -94,12 +96,54 @@ def test_generalization_figures(tiny, tmp_path):
     _png(figures.eta_epsilon_figure(eta_epsilon_density(lines[0], 10), tmp_path / "i.png"))
 
 
+def test_example_flights_pick_the_wanted_outcome_and_draw(tmp_path):
+    g = GeneralizationSettings(example_episodes=4)
+    sweeps = example_cells(CONFIG, g, 0)
+    assert [len(sweeps[k]) for k in ("example_modulated", "example_targets", "example_moving",
+                                     "example_wind_direction")] == [3, 4, 2, 4]
+    results = {name: run_cells(STEER, cells) for name, cells in sweeps.items()}
+    for name, cell_results in results.items():
+        picked = example_flights(cell_results)
+        for r in cell_results:
+            title, wanted = r.cell.key
+            outcomes = r.evaluation.episodes.outcome.tolist()
+            first = outcomes.index(wanted) if wanted in outcomes else 0
+            assert picked[title]["episode"] == first and picked[title]["outcome"] == outcomes[first]
+            assert picked[title]["flight"]["x"].size == r.evaluation.episodes.decisions[first] + 1
+    moving = example_flights(results["example_moving"])
+    target = next(iter(moving.values()))["flight"]
+    assert np.hypot(target["target_x"][-1] - target["target_x"][0], target["target_y"][-1] - target["target_y"][0]) > 1
+    psi_w = example_flights(results["example_wind_direction"])
+    assert [e["psi_w_deg"] for e in psi_w.values()] == pytest.approx([-90.0, 0.0, 90.0, 180.0])
+    _png(figures.modulated_wind_figure(example_flights(results["example_modulated"]), g.example_length,
+                                       tmp_path / "j.png"))
+    _png(figures.tracks_figure({**example_flights(results["example_targets"]), **moving}, tmp_path / "k.png"))
+    _png(figures.moving_target_figure(moving, tmp_path / "l.png"))
+    _png(figures.tracks_figure(psi_w, tmp_path / "m.png"))
+
+
+def test_harmonic_field_is_the_modulated_layers_pattern():
+    length, x, y = 128.0, np.array([0.0, 30.0, -64.0, 200.0]), np.array([0.0, 50.0, 10.0, -128.0])
+    field = ModulatedLogisticShear(WindModulation("w_ref", 1.0, length))
+    params = WindParams(w_ref=np.full(4, 13.0), delta=np.full(4, 0.85), z0=np.full(4, 3.0), psi_w=np.zeros(4))
+    wind = field.sample(params, x, y, np.full(4, 1e3))  # far above the layer: |w| = w_ref(p)
+    assert wind.wx == pytest.approx(13.0 + 7.0 * harmonic_field(x, y, length))
+    assert harmonic_field(x, y, length)[[0, 2]] == pytest.approx([1.0, 0.0], abs=1e-12)  # origin; x = -l/2
+
+
+def test_scenario_figure_draws_every_row(tiny, tmp_path):
+    example = example_flight(tiny, PHASES)
+    _png(figures.scenario_figure([example, None, example], tmp_path / "n.png"))
+
+
 def test_every_suite_runs_and_report_quotes_paper(tmp_path):
     g = GeneralizationSettings(episodes_per_cell=3, episodes_per_line=6, lengths=(21.35, 512.0), intensities=(0.0, 1.0),
                                target_distances=(300.0, 800.0), moving_speeds=(0.0, 16.0),
                                moving_headings_deg=(-90.0, 90.0),
-                               noise_levels=(0.0, 0.1), wind_directions_deg=(0.0, 90.0), envelope_w_refs=(10.0,))
-    settings = replace(EvaluationSettings().with_episodes(12), generalization=g, batch_size=6)
+                               noise_levels=(0.0, 0.1), wind_directions_deg=(0.0, 90.0), envelope_w_refs=(10.0,),
+                               example_episodes=2)
+    settings = replace(EvaluationSettings().with_episodes(12), generalization=g, batch_size=6,
+                       phases=PhaseSettings(example_episodes=2))
     run = SuiteRun([resolve_policy(STEER)], settings, tmp_path, progress=lambda message: None)
     results = {name: fn(run) for name, fn in SUITE_FUNCTIONS.items()}
     json_path, md_path = write_report(tmp_path, results, {"policy": "steer", "command": "test", "seed": 0,
@@ -107,8 +151,18 @@ def test_every_suite_runs_and_report_quotes_paper(tmp_path):
     data = json.loads(json_path.read_text())
     assert set(data["suites"]) == set(SUITE_FUNCTIONS)
     md = md_path.read_text()
-    for claim in ("97.3 %", "> 96 %", "87 m", "sigma = 0.1"):
+    for claim in ("97.3 %", "> 96 %", "87 m", "sigma = 0.1", "Fig. S2-1", "Fig. 4 A-C", "Fig. S4-2"):
         assert claim in md
+    assert "one policy: no spread" in md and "+- 0.0 %" not in md  # a single policy has no spread
+    assert "reference card" in md and "no G1 policy" in md  # the 16 m/s has its source; the G1 half is missing
+    assert "over the successful flights with a t*" in md
+    phases = results["phases"]
+    assert len(phases["scenarios"]) == 5 and phases["sir_with_t_star"]["trials"] == phases["with_t_star"]["count"]
+    control = results["control"]
+    assert control["wind_thresholds"] == {"fractions_of_w_ref": [0.5, 0.9], "low": 5.0, "high": 9.0}
+    assert "|w| < 0.5 w_ref / > 0.9 w_ref" in md
+    assert set(results["generalization"]["examples"]) == {"example_modulated", "example_targets", "example_moving",
+                                                          "example_wind_direction"}
     for numbers in results.values():
         for name in numbers["figures"]:
             _png(tmp_path / name)

@@ -107,8 +107,10 @@ def test_sir_counts_significant_successful_flights():
     assert np.isfinite(table["t_star"]).tolist() == [True, False, True]
     assert table["ks_p"][2] == pytest.approx(2 / 35, rel=1e-6)
     summary = phase_summary(table)
-    assert summary["sir"]["rate"] == pytest.approx(1 / 3)
-    assert summary["with_t_star"]["count"] == 2
+    assert summary["sir"]["rate"] == pytest.approx(1 / 3)  # over every successful flight
+    assert summary["sir_with_t_star"]["rate"] == pytest.approx(1 / 2)  # over the two with a t*
+    assert summary["sir_with_t_star"]["trials"] == 2
+    assert summary["with_t_star"]["count"] == 2 and summary["with_t_star"]["rate"] == pytest.approx(2 / 3)
     maps = phase_maps(table, MapSettings(min_count=1))
     assert np.nansum(maps["sir"].count) == 3  # SiR over every successful flight
     assert np.nansum(maps["t_star"].count) == 2  # the rest over flights with a t*

@@ -62,19 +62,30 @@ class PhaseSettings:
     hold_over_tc: float = 3.0
     ks_alpha: float = 0.01
     example: Condition = Condition(psi_t_deg=90.0, w_ref=10.0, delta=0.55)  # Fig. 2 A-D
+    # Fig. S2-1: tailwind and headwind targets, low and high wind, a thick layer
+    scenarios: tuple[Condition, ...] = (
+        Condition(psi_t_deg=0.0, w_ref=10.0, delta=0.55), Condition(psi_t_deg=180.0, w_ref=10.0, delta=0.55),
+        Condition(psi_t_deg=90.0, w_ref=6.0, delta=0.55), Condition(psi_t_deg=90.0, w_ref=20.0, delta=0.55),
+        Condition(psi_t_deg=90.0, w_ref=10.0, delta=1.33),
+    )
+    example_episodes: int = 20  # flights per example condition; the first successful one with a t* is drawn
 
 
 @dataclass(frozen=True)
 class ControlSettings:
     """Fig. 3: heatmaps of the chosen phi and C_L over three observation planes, from
     successful flights at one fixed condition, per phase. Cells with fewer than
-    ``min_samples`` decisions are dropped (the paper keeps cells with more than 100)."""
+    ``min_samples`` decisions are dropped (the paper keeps cells with more than 100).
+
+    Low and high wind are fractions of the condition's w_ref, since the logistic layer's wind
+    |w| = w_ref / (1 + exp((z0 - z) / delta)) only approaches w_ref: |w| < 0.5 w_ref is below the
+    layer's middle (z < z0), |w| > 0.9 w_ref above z0 + delta ln 9 ~ z0 + 2.2 delta."""
 
     condition: Condition = Condition(psi_t_deg=90.0, w_ref=10.0, delta=0.55)
     bins: int = 40
     min_samples: int = 100
     load_limit: float = 3.0  # the n = 3 curve in the (u_x_e, u_z) plane
-    wind_circles: tuple[float, ...] = (5.0, 10.0)  # m/s, circles in the (w_x_e, w_y_e) plane
+    wind_fractions: tuple[float, float] = (0.5, 0.9)  # low wind below, high wind above, times w_ref
 
 
 @dataclass(frozen=True)
@@ -109,6 +120,15 @@ class GeneralizationSettings:
     eta_psi_t_range_deg: tuple[float, float] = (60.0, 120.0)
     eta_window_over_tc: float = 6.0  # window of one (eta, epsilon) sample, ~8.9 s ~ one DS cycle
     eta_bins: int = 40
+    # example flights (the first with the wanted outcome of example_episodes, else the first):
+    example_episodes: int = 10
+    example_length: float = 128.0  # l (m) and M of the flights in the modulated layer (Fig. 4 A-C)
+    example_intensity: float = 1.0
+    example_targets: tuple[tuple[float, float], ...] = (  # (psi_t deg, d_t m), static targets (Fig. 4 G)
+        (0.0, 512.0), (90.0, 512.0), (180.0, 512.0), (180.0, 800.0))
+    example_moving: tuple[tuple[float, float, str], ...] = (  # (v_t,m m/s, psi_t,m deg, outcome), Fig. S4-2
+        (16.0, -90.0, "success"), (16.0, 90.0, "timeout"))
+    example_wind_directions_deg: tuple[float, ...] = (-90.0, 0.0, 90.0, 180.0)  # Fig. S1-2 C-F
 
 
 @dataclass(frozen=True)

@@ -17,7 +17,7 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
 from ds_mission.analysis.control_law import ACTIONS, PLANES, load_limit_airspeed  # noqa: E402
-from ds_mission.analysis.generalization import SweepGrid  # noqa: E402
+from ds_mission.analysis.generalization import SweepGrid, harmonic_field  # noqa: E402
 from ds_mission.analysis.statistics import BinnedRates, Map2D, centres  # noqa: E402
 from ds_sim.config import GliderParams  # noqa: E402
 from ds_sim.dynamics import kinetic_energy, potential_energy  # noqa: E402
@@ -109,37 +109,195 @@ def phase_maps_figure(maps: dict[str, Map2D], path: str | Path) -> Path:
     return _save(fig, path)
 
 
+def _kinematics(ax: plt.Axes, example: dict[str, Any]) -> None:
+    """Airspeed u, v_net (m/s) and altitude z (m, z0 dotted) against time."""
+    f = example["flight"]
+    ax.plot(f["time"], f["u"], label="u (m/s)")
+    ax.plot(f["time"], f["v_net"], label=r"$v_\mathrm{net}$ (m/s)")
+    ax.plot(f["time"], f["z"], label="z (m)")
+    ax.axhline(example["z0"], color="k", lw=0.5, ls=":")
+
+
+def _energy(ax: plt.Axes, example: dict[str, Any]) -> None:
+    """e, e_k and e_p (kJ) against time."""
+    f, g = example["flight"], example["glider"]
+    e_k, e_p = kinetic_energy(f["u"], g), potential_energy(f["z"], g)
+    ax.plot(f["time"], (e_k + e_p) / 1e3, label="e (kJ)")
+    ax.plot(f["time"], e_k / 1e3, label=r"$e_k$ (kJ)")
+    ax.plot(f["time"], e_p / 1e3, label=r"$e_p$ (kJ)")
+
+
+def _angles(ax: plt.Axes, example: dict[str, Any]) -> None:
+    """Flight-path angle theta and heading psi (deg, unwrapped) against time."""
+    f = example["flight"]
+    ax.plot(f["time"], np.degrees(f["theta"]), label=r"$\theta$ (deg)")
+    ax.plot(f["time"], np.degrees(np.unwrap(f["psi"])), label=r"$\psi$ (deg)")
+
+
+def _controls(ax: plt.Axes, example: dict[str, Any]) -> None:
+    """C_L (left axis) and bank phi (deg, right axis, red) against time."""
+    f = example["flight"]
+    ax.plot(f["time"], f["lift_coefficient"], label=r"$C_L$")
+    ax_phi = ax.twinx()
+    ax_phi.plot(f["time"], np.degrees(f["bank"]), color="tab:red", lw=0.8, label=r"$\phi$ (deg)")
+    ax_phi.set_ylabel(r"$\phi$ (deg)", color="tab:red")
+
+
+def _distance(ax: plt.Axes, example: dict[str, Any]) -> None:
+    """Distance to the target (m) against time."""
+    f = example["flight"]
+    ax.plot(f["time"], f["distance"], color="k", label="distance to target (m)")
+
+
+def _finish_series(axes: Any, example: dict[str, Any]) -> None:
+    """t* as a grey line, legends and grids on time-series panels."""
+    for ax in np.ravel(axes):
+        if np.isfinite(example["t_star"]):
+            ax.axvline(example["t_star"], color="grey", lw=2, alpha=0.6)
+        ax.legend(fontsize=7, loc="upper left")
+        ax.grid(alpha=0.3)
+        ax.set_xlabel("t (s)")
+
+
+def _mission(example: dict[str, Any]) -> str:
+    t_star = f"t* = {example['t_star']:.1f} s" if np.isfinite(example["t_star"]) else "no t*"
+    return (f"psi_t = {example['psi_t_deg']:.0f} deg, w_ref = {example['w_ref']:.1f} m/s, "
+            f"delta = {example['delta']:.2f} m, {t_star}, {example['outcome']}")
+
+
+def _none(ax: plt.Axes, text: str = "no flight") -> None:
+    ax.text(0.5, 0.5, text, ha="center", transform=ax.transAxes)
+
+
 def time_series_figure(example: dict[str, Any] | None, path: str | Path) -> Path:
     """One flight (paper Fig. 2 A-D): u, v_net, z; e, e_k, e_p; theta, psi; C_L, phi; t* grey."""
     fig, axes = plt.subplots(4, 1, figsize=(8, 10), sharex=True, layout="constrained")
     if example is None:
-        axes[0].text(0.5, 0.5, "no successful flight", ha="center", transform=axes[0].transAxes)
+        _none(axes[0], "no successful flight")
         return _save(fig, path)
-    f, g = example["flight"], example["glider"]
-    t = f["time"]
-    e_k, e_p = kinetic_energy(f["u"], g), potential_energy(f["z"], g)
-    axes[0].plot(t, f["u"], label="u (m/s)")
-    axes[0].plot(t, f["v_net"], label=r"$v_\mathrm{net}$ (m/s)")
-    axes[0].plot(t, f["z"], label="z (m)")
-    axes[0].axhline(example["z0"], color="k", lw=0.5, ls=":")
-    axes[1].plot(t, (e_k + e_p) / 1e3, label="e (kJ)")
-    axes[1].plot(t, e_k / 1e3, label=r"$e_k$ (kJ)")
-    axes[1].plot(t, e_p / 1e3, label=r"$e_p$ (kJ)")
-    axes[2].plot(t, np.degrees(f["theta"]), label=r"$\theta$ (deg)")
-    axes[2].plot(t, np.degrees(np.unwrap(f["psi"])), label=r"$\psi$ (deg)")
-    axes[3].plot(t, f["lift_coefficient"], label=r"$C_L$")
-    ax_phi = axes[3].twinx()
-    ax_phi.plot(t, np.degrees(f["bank"]), color="tab:red", lw=0.8, label=r"$\phi$ (deg)")
-    ax_phi.set_ylabel(r"$\phi$ (deg)", color="tab:red")
-    for ax in axes:
-        if np.isfinite(example["t_star"]):
-            ax.axvline(example["t_star"], color="grey", lw=2, alpha=0.6)
-        ax.legend(fontsize=8, loc="upper left")
-        ax.grid(alpha=0.3)
-    axes[-1].set_xlabel("t (s)")
-    axes[0].set_title(f"psi_t = {example['psi_t_deg']:.0f} deg, w_ref = {example['w_ref']:.1f} m/s, "
-                      f"delta = {example['delta']:.2f} m, t* = {example['t_star']:.1f} s", fontsize=9)
+    for ax, draw in zip(axes, (_kinematics, _energy, _angles, _controls)):
+        draw(ax, example)
+    _finish_series(axes, example)
+    axes[0].set_title(_mission(example), fontsize=9)
     return _save(fig, path)
+
+
+def _track(ax: plt.Axes, example: dict[str, Any], background: tuple[np.ndarray, ...] | None = None) -> None:
+    """Ground track (x, y in m) coloured by altitude z (m), start (black dot), the target's path
+    (red arrow from its first to its last position; a red cross for a static target), the wind
+    direction psi_w (grey arrow, top left) and, with ``background`` = (x, y, H), H(p) beneath."""
+    f = example["flight"]
+    if background is not None:
+        ax.pcolormesh(*background, cmap="PuOr", vmin=-1.0, vmax=1.0, shading="auto", alpha=0.4)
+    sc = ax.scatter(f["x"], f["y"], c=f["z"], s=3, cmap="viridis")
+    plt.colorbar(sc, ax=ax, shrink=0.8, label="z (m)")
+    ax.plot(f["x"][0], f["y"][0], "ko", ms=4)
+    tx, ty = f["target_x"], f["target_y"]
+    if np.hypot(tx[-1] - tx[0], ty[-1] - ty[0]) > 1.0:
+        ax.annotate("", (tx[-1], ty[-1]), (tx[0], ty[0]), arrowprops={"arrowstyle": "->", "color": "red", "lw": 1.5})
+    ax.plot([tx[0], tx[-1]], [ty[0], ty[-1]], "rx", ms=7)
+    if background is not None:  # the field covers every flight's region: zoom onto this one
+        bx, by = np.concatenate([f["x"], tx]), np.concatenate([f["y"], ty])
+        margin = 0.1 * max(np.ptp(bx), np.ptp(by)) + 20.0
+        ax.set_xlim(bx.min() - margin, bx.max() + margin)
+        ax.set_ylim(by.min() - margin, by.max() + margin)
+    psi_w = np.radians(example["psi_w_deg"])
+    tail = np.array([0.12, 0.86]) - 0.07 * np.array([np.cos(psi_w), np.sin(psi_w)])
+    head = tail + 0.14 * np.array([np.cos(psi_w), np.sin(psi_w)])
+    ax.annotate("", tuple(head), tuple(tail), xycoords="axes fraction",
+                arrowprops={"arrowstyle": "-|>", "color": "0.35", "lw": 2})
+    ax.text(0.12, 0.74, "wind", transform=ax.transAxes, ha="center", fontsize=7, color="0.35")
+    ax.set_aspect("equal", adjustable="datalim" if background is None else "box")
+    ax.set_xlabel("x (m)")
+    ax.set_ylabel("y (m)")
+
+
+def tracks_figure(examples: dict[str, dict[str, Any] | None], path: str | Path) -> Path:
+    """One ground track per example flight (panel title: its key and outcome), as :func:`_track`,
+    at most three panels a row."""
+    cols = min(3, max(1, len(examples)))
+    rows = -(-max(1, len(examples)) // cols)
+    fig, axes = plt.subplots(rows, cols, figsize=(5.2 * cols, 4.6 * rows), squeeze=False, layout="constrained")
+    for ax in axes.flat[len(examples):]:
+        ax.axis("off")
+    for ax, (title, example) in zip(axes.flat, examples.items()):
+        if example is None:
+            _none(ax)
+        else:
+            _track(ax, example)
+        ax.set_title(f"{title}" + ("" if example is None else f", {example['outcome']}"), fontsize=8)
+    return _save(fig, path)
+
+
+def _rows_figure(rows: list[tuple[str, dict[str, Any] | None]], series: tuple[Any, ...], path: str | Path) -> Path:
+    """One row per (title, flight): its ground track (:func:`_track`), then one time-series
+    panel per drawer of ``series``; t* grey."""
+    fig, axes = plt.subplots(max(1, len(rows)), 1 + len(series), figsize=(4.75 * (1 + len(series)), 3.7 * len(rows)),
+                             squeeze=False, layout="constrained")
+    for row, (title, example) in zip(axes, rows):
+        if example is None:
+            _none(row[0], title)
+            continue
+        _track(row[0], example)
+        row[0].set_title(title, fontsize=8)
+        for ax, draw in zip(row[1:], series):
+            draw(ax, example)
+        _finish_series(row[1:], example)
+    return _save(fig, path)
+
+
+def scenario_figure(examples: list[dict[str, Any] | None], path: str | Path) -> Path:
+    """Fig. S2-1: one row per scenario; columns: ground track coloured by altitude,
+    kinematics (u, v_net, z), angles (theta, psi), controls (C_L, phi); t* grey."""
+    rows = [("no successful flight" if e is None else _mission(e), e) for e in examples]
+    return _rows_figure(rows, (_kinematics, _angles, _controls), path)
+
+
+def modulated_wind_figure(examples: dict[str, dict[str, Any] | None], length: float, path: str | Path) -> Path:
+    """Fig. 4 A-C: top left the normalised disturbance H(p) = cos(pi x/l) cos(pi y/l) at scale
+    ``length`` (m) over the flights' region, below it H along each flight against time; then one
+    column per modulated parameter: its ground track coloured by altitude over H(p), and its
+    u, v_net and z against time."""
+    fig, axes = plt.subplots(2, len(examples) + 1, figsize=(4.8 * (len(examples) + 1), 8), squeeze=False,
+                             layout="constrained")
+    flights = [e["flight"] for e in examples.values() if e is not None]
+    xs = np.concatenate([np.concatenate([f["x"], f["target_x"]]) for f in flights] + [np.zeros(1)])
+    ys = np.concatenate([np.concatenate([f["y"], f["target_y"]]) for f in flights] + [np.zeros(1)])
+    pad = 0.5 * length
+    gx, gy = np.meshgrid(np.linspace(xs.min() - pad, xs.max() + pad, 200),
+                         np.linspace(ys.min() - pad, ys.max() + pad, 200))
+    field = (gx, gy, harmonic_field(gx, gy, length))
+    mesh = axes[0][0].pcolormesh(*field, cmap="PuOr", vmin=-1.0, vmax=1.0, shading="auto")
+    plt.colorbar(mesh, ax=axes[0][0], shrink=0.8, label=r"$H(\mathbf{p})$")
+    axes[0][0].set_aspect("equal")
+    axes[0][0].set_title(rf"$H(\mathbf{{p}})$, l = {length:g} m", fontsize=9)
+    axes[0][0].set_xlabel("x (m)")
+    axes[0][0].set_ylabel("y (m)")
+    for title, example in examples.items():
+        if example is not None:
+            f = example["flight"]
+            axes[1][0].plot(f["time"], harmonic_field(f["x"], f["y"], length), lw=1, label=title.split(",")[0])
+    axes[1][0].set_ylabel(r"$H(\mathbf{p})$ along the flight")
+    axes[1][0].set_xlabel("t (s)")
+    axes[1][0].grid(alpha=0.3)
+    axes[1][0].legend(fontsize=7)
+    for c, (title, example) in enumerate(examples.items(), start=1):
+        if example is None:
+            _none(axes[0][c])
+            continue
+        _track(axes[0][c], example, field)
+        axes[0][c].set_title(f"{title}, {example['outcome']}", fontsize=8)
+        _kinematics(axes[1][c], example)
+        _finish_series(axes[1][c], example)
+    return _save(fig, path)
+
+
+def moving_target_figure(examples: dict[str, dict[str, Any] | None], path: str | Path) -> Path:
+    """Fig. S4-2 E-L: one row per moving-target flight; columns: ground track with the target's
+    motion (red arrow from its first to its last position), distance to the target, kinematics
+    (u, v_net, z), controls (C_L, phi)."""
+    rows = [(f"{title}: no flight" if e is None else f"{title}, {e['outcome']}", e) for title, e in examples.items()]
+    return _rows_figure(rows, (_distance, _kinematics, _controls), path)
 
 
 def control_law_figure(maps: dict[str, dict[str, Map2D]], samples: dict[str, np.ndarray] | None, phase: int,

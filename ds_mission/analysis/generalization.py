@@ -20,6 +20,9 @@ Sweeps (each cell a config; missions otherwise from the test distribution):
   eta = integral(harvest) / integral(D u) (energy taken from the shear per energy lost to drag;
   1 = sustained) and epsilon = integral(v_net) / integral(|v_h|) (progress towards the target
   per unit of ground path; 1 = straight at it).
+- ``example_*``: a few flights kept whole for the figures: one per modulated parameter at one
+  (l, M) (Fig. 4 A-C, beside the map of H(p)), static targets (Fig. 4 G), a fast target moving
+  downwind and upwind (Fig. S4-2 E-L), wind directions (Fig. S1-2 C-F).
 """
 
 from __future__ import annotations
@@ -33,6 +36,7 @@ import numpy as np
 from ds_mission.analysis.config import GeneralizationSettings, MapSettings
 from ds_sim.rollout import Evaluation
 from ds_mission.analysis.parallel import Cell, CellResult
+from ds_mission.analysis.phases import flight_record
 from ds_mission.analysis.statistics import binned_rates, wilson_interval
 from ds_sim.config import EnvConfig, MovingTarget, WindModulation, make_config
 from ds_sim.dynamics import drag_power, ground_speed
@@ -40,15 +44,28 @@ from ds_sim.outcomes import OUTCOME_NAMES
 
 
 
+def modulated_config(base: EnvConfig, g: GeneralizationSettings, parameter: str, length: float,
+                     intensity: float) -> EnvConfig:
+    """The modulated layer of ``parameter`` at scale ``length`` (m) and intensity M, the other
+    wind parameters at their nominal values."""
+    return make_config(base, wind="modulated", wind_modulation=WindModulation(parameter, intensity, length),
+                       w_ref_range=(g.nominal_w_ref,) * 2, delta_range=(g.nominal_delta,) * 2,
+                       psi_w_range_deg=(g.nominal_psi_w_deg,) * 2)
+
+
+def moving_config(base: EnvConfig, g: GeneralizationSettings, speed: float, heading_deg: float) -> EnvConfig:
+    """A target moving at ``speed`` (m/s) and ``heading_deg`` from the start-to-target bearing,
+    psi_t fixed at ``g.moving_psi_t_deg``."""
+    return make_config(base, moving_target=MovingTarget((speed, speed), (heading_deg, heading_deg)),
+                       psi_t_range_deg=(g.moving_psi_t_deg, g.moving_psi_t_deg))
+
+
 def wind_cells(base: EnvConfig, g: GeneralizationSettings, seed: int) -> dict[str, list[Cell]]:
     """One sweep per modulated parameter, cells keyed (l, M)."""
-    nominal = {"w_ref_range": (g.nominal_w_ref,) * 2, "delta_range": (g.nominal_delta,) * 2,
-               "psi_w_range_deg": (g.nominal_psi_w_deg,) * 2}
     return {
         f"modulated_{p}": [
-            Cell(f"wind {p} l={l:g} m M={m:g}",
-                 make_config(base, wind="modulated", wind_modulation=WindModulation(p, m, l), **nominal),
-                 g.episodes_per_cell, seed, key=(l, m))
+            Cell(f"wind {p} l={l:g} m M={m:g}", modulated_config(base, g, p, l, m), g.episodes_per_cell, seed,
+                 key=(l, m))
             for l in g.lengths for m in g.intensities
         ]
         for p in g.modulated_parameters
@@ -57,14 +74,12 @@ def wind_cells(base: EnvConfig, g: GeneralizationSettings, seed: int) -> dict[st
 
 def task_cells(base: EnvConfig, g: GeneralizationSettings, seed: int) -> dict[str, list[Cell]]:
     """Static far targets, moving targets, observation noise and wind direction."""
-    moving_psi_t = (g.moving_psi_t_deg, g.moving_psi_t_deg)
     return {
         "target_distance": [Cell(f"target d_t={d:g} m", base, g.episodes_per_line, seed, key=(d,),
                                  reset_options={"target_distance": d}) for d in g.target_distances],
         "moving_target": [
-            Cell(f"moving target v={v:g} m/s heading={h:g} deg",
-                 make_config(base, moving_target=MovingTarget((v, v), (h, h)), psi_t_range_deg=moving_psi_t),
-                 g.episodes_per_cell, seed, key=(v, h))
+            Cell(f"moving target v={v:g} m/s heading={h:g} deg", moving_config(base, g, v, h), g.episodes_per_cell,
+                 seed, key=(v, h))
             for h in g.moving_headings_deg for v in g.moving_speeds
         ],
         "noise": [Cell(f"noise sigma={s:g}", make_config(base, obs_noise=s), g.episodes_per_line, seed, key=(s,))
@@ -85,8 +100,50 @@ def flight_cells(base: EnvConfig, g: GeneralizationSettings, seed: int) -> dict[
     }
 
 
+def example_cells(base: EnvConfig, g: GeneralizationSettings, seed: int) -> dict[str, list[Cell]]:
+    """Small cells whose flights are kept for the example figures, keyed (panel title, outcome
+    wanted): the modulated layers (Fig. 4 A-C), static targets (Fig. 4 G), moving targets
+    (Fig. S4-2) and wind directions (Fig. S1-2 C-F)."""
+    n, l, m = g.example_episodes, g.example_length, g.example_intensity
+
+    def cell(title: str, config: EnvConfig, outcome: str = "success", **reset: float) -> Cell:
+        return Cell(f"example {title}", config, n, seed, key=(title, outcome), reset_options=reset or None, keep=True)
+
+    return {
+        "example_modulated": [cell(f"modulated {p}, l = {l:g} m, M = {m:g}", modulated_config(base, g, p, l, m))
+                              for p in g.modulated_parameters],
+        "example_targets": [cell(f"psi_t = {p:g} deg, d_t = {d:g} m", make_config(base, psi_t_range_deg=(p, p)),
+                                 target_distance=d) for p, d in g.example_targets],
+        "example_moving": [cell(f"v_t,m = {v:g} m/s, psi_t,m = {h:g} deg", moving_config(base, g, v, h), outcome)
+                           for v, h, outcome in g.example_moving],
+        "example_wind_direction": [cell(f"psi_w = {p:g} deg", make_config(base, psi_w_range_deg=(p, p)))
+                                   for p in g.example_wind_directions_deg],
+    }
+
+
 def all_cells(base: EnvConfig, g: GeneralizationSettings, seed: int) -> dict[str, list[Cell]]:
-    return {**wind_cells(base, g, seed), **task_cells(base, g, seed), **flight_cells(base, g, seed)}
+    return {**wind_cells(base, g, seed), **task_cells(base, g, seed), **flight_cells(base, g, seed),
+            **example_cells(base, g, seed)}
+
+
+def example_flights(results: list[CellResult]) -> dict[str, dict[str, Any] | None]:
+    """Per example cell (by panel title): its first flight with the outcome wanted, else its
+    first flight, as a :func:`ds_mission.analysis.phases.flight_record`; None for an empty cell."""
+    out: dict[str, dict[str, Any] | None] = {}
+    for r in results:
+        title, outcome = r.cell.key
+        ev = r.evaluation
+        assert ev is not None, "example cells keep their flights"
+        wanted = np.flatnonzero(ev.episodes.is_(outcome))
+        index = int(wanted[0]) if wanted.size else 0
+        out[title] = flight_record(ev, index) if len(ev.episodes) else None
+    return out
+
+
+def harmonic_field(x: np.ndarray, y: np.ndarray, length: float) -> np.ndarray:
+    """The disturbance pattern H(p) = cos(pi x / l) cos(pi y / l) of the modulated layer
+    (dimensionless, in [-1, 1]; x, y and l in m)."""
+    return np.cos(np.pi * np.asarray(x) / length) * np.cos(np.pi * np.asarray(y) / length)
 
 
 # ---------------------------------------------------------------------------- reducers

@@ -8,8 +8,9 @@ stretch outside the region ends with the flight before 3 t_c have passed) has no
 DS = points with t < t*, TG = points with t >= t*.
 
 SiR (Methods "Two-phase significance ratio"): the share of successful flights whose DS and
-TG altitude samples differ by a two-sample Kolmogorov-Smirnov test at p < 0.01; flights
-without t* count as not significant.
+TG altitude samples differ by a two-sample Kolmogorov-Smirnov test at p < 0.01. It is given
+twice: over all successful flights (a flight without t* counts as not significant) and over
+the successful flights with a t* (where the test can be run), beside the share with a t*.
 
 Phase budgets (Fig. 2 I-P): Delta e_DS = e(t*) - e(0), Delta e_TG = e(t_N) - e(t*) with
 e = e_k + e_p, e_k = m u^2 / 2, e_p = m g z (J, air-relative); mean v_net (m/s) is the
@@ -88,11 +89,13 @@ def phase_table(evaluation: Evaluation, settings: PhaseSettings = PhaseSettings(
 
 
 def phase_summary(table: dict[str, np.ndarray]) -> dict[str, Any]:
-    """SiR with its Wilson interval, the share of flights with a t*, and the mean and median of
-    every phase quantity over the flights that have one."""
+    """SiR with its Wilson interval over all successful flights (``sir``) and over those with a
+    t* (``sir_with_t_star``), the share of flights with a t*, and the mean and median of every
+    phase quantity over the flights that have one."""
     has = np.isfinite(table["t_star"])
-    out: dict[str, Any] = {"successful_flights": int(has.size), "sir": rate_summary(table["significant"] > 0),
-                           "with_t_star": rate_summary(has)}
+    significant = table["significant"] > 0
+    out: dict[str, Any] = {"successful_flights": int(has.size), "sir": rate_summary(significant),
+                           "sir_with_t_star": rate_summary(significant[has]), "with_t_star": rate_summary(has)}
     for name in PHASE_FIELDS:
         if name in ("significant", "ks_p"):
             continue
@@ -114,22 +117,25 @@ def phase_maps(table: dict[str, np.ndarray], maps: MapSettings, x: str = "psi_t_
     return out
 
 
+def flight_record(evaluation: Evaluation, i: int, t_star: float = float("nan")) -> dict[str, Any]:
+    """Episode ``i`` of ``evaluation`` for the figures: its trajectory (``flight``), t* (s, NaN if
+    none), outcome, mission (z0 and delta in m, psi_t and psi_w in deg, w_ref in m/s) and glider."""
+    ep = evaluation.episodes
+    return {"episode": i, "flight": evaluation.flight(i), "t_star": t_star, "outcome": str(ep.outcome[i]),
+            "z0": float(ep.z0[i]), "delta": float(ep.delta[i]), "psi_t_deg": float(ep.psi_t_deg[i]),
+            "w_ref": float(ep.w_ref[i]), "psi_w_deg": float(ep.psi_w_deg[i]), "glider": evaluation.config.glider}
+
+
 def example_flight(evaluation: Evaluation, settings: PhaseSettings = PhaseSettings()) -> dict[str, Any] | None:
-    """The first successful flight that has a t* (else the first successful one), with its
-    t* (s, NaN if none) and mission, for the time-series figure; None without successes."""
+    """The first successful flight that has a t* (else the first successful one) as a
+    :func:`flight_record`, for the time-series figures; None without successes."""
     ep = evaluation.episodes
     glider = evaluation.config.glider
     chosen = None
     for i in np.flatnonzero(ep.is_("success")):
-        flight = evaluation.flight(int(i))
-        split = split_flight(flight, ep.z0[i], ep.delta[i], glider, settings)
+        split = split_flight(evaluation.flight(int(i)), ep.z0[i], ep.delta[i], glider, settings)
         if chosen is None or np.isfinite(split["t_star"]):
-            chosen = (int(i), flight, split)
+            chosen = (int(i), split["t_star"])
         if np.isfinite(split["t_star"]):
             break
-    if chosen is None:
-        return None
-    i, flight, split = chosen
-    return {"episode": i, "flight": flight, "t_star": split["t_star"], "z0": float(ep.z0[i]),
-            "delta": float(ep.delta[i]), "psi_t_deg": float(ep.psi_t_deg[i]), "w_ref": float(ep.w_ref[i]),
-            "glider": glider}
+    return None if chosen is None else flight_record(evaluation, *chosen)

@@ -33,6 +33,15 @@ PAPER = {
     "noise": "SR maintained up to sigma = 0.1 (Fig. 4 J)",
     "wind_direction": "egocentric policies > 99 % for every psi_w; geocentric ones fall to 0 % (Fig. S1-2)",
     "envelope": "butterfly-shaped envelope, close to albatross data at w_ref = 6 and 10 m/s (Fig. 5 A)",
+    "albatross_ground_speed": "albatross ground speed about 16 m/s (the project's reference card, "
+                              "'Observed cycles'; not a number of the paper)",
+    "wind_examples": "representative trajectories in a spatially varying wind with coupled speed and shear "
+                     "variations, and the map of H(p) (Fig. 4 A-C)",
+    "navigation_examples": "representative trajectories for navigation tasks (Fig. 4 G); a fast target moving "
+                           "downwind is intercepted, one moving upwind is chased until the timeout (Fig. S4-2 E-L)",
+    "wind_direction_examples": "trajectories at psi_w = -90, 0, 90, 180 deg, Obs.E1 (Fig. S1-2 C-F)",
+    "scenarios": "five scenarios: psi_t = 0 / 180 deg at w_ref = 10 m/s; psi_t = 90 deg at w_ref = 6 and 20 m/s; "
+                 "psi_t = 90 deg, w_ref = 10 m/s, delta = 1.33 m (Fig. S2-1)",
     "eta_epsilon": "trade-off: epsilon decreases as eta increases (Fig. 5 D)",
 }
 
@@ -80,8 +89,10 @@ def _figures(names: list[str]) -> list[str]:
 
 def _test(n: dict[str, Any]) -> list[str]:
     sr = n["success_rate"]
+    spread = "one policy: no spread" if sr["std"] is None else f"+- {_pct(sr['std'])}"
+    policies = f"{sr['n']} polic{'y' if sr['n'] == 1 else 'ies'}"
     rows = [("Test SR, mean +- std over policies", PAPER["test_sr"],
-             f"{_pct(sr['mean'])} +- {_pct(sr['std'])} ({sr['n']} policies x {n['episodes_per_policy']} episodes)")]
+             f"{_pct(sr['mean'])} ({spread}; {policies} x {n['episodes_per_policy']} episodes)")]
     for p in n["policies"]:
         rows.append((f"{p['policy']}: success / crash / timeout", "",
                      f"{_ci(p['success'])}; crash {_pct(p['crash']['rate'])}; timeout {_pct(p['timeout']['rate'])}; "
@@ -103,8 +114,9 @@ def _maps(n: dict[str, Any]) -> list[str]:
 def _phases(n: dict[str, Any]) -> list[str]:
     down, up = n["downwind_psi_t_below_60"], n["cross_upwind_psi_t_60_and_above"]
     rows = [
-        ("SiR (KS p < 0.01)", PAPER["sir"], _ci(n["sir"])),
-        ("flights with a t*", "", _ci(n["with_t_star"])),
+        ("SiR (KS p < 0.01), over all successful flights", PAPER["sir"], _ci(n["sir"])),
+        ("SiR (KS p < 0.01), over the successful flights with a t*", "", _ci(n["sir_with_t_star"])),
+        ("share of successful flights with a t*", "", _ci(n["with_t_star"])),
         ("mean Delta e_k DS / TG", PAPER["energy"],
          f"{_num(n['dek_ds']['mean'], 'J', 0)} / {_num(n['dek_tg']['mean'], 'J', 0)}"),
         ("mean Delta e_p DS / TG", "", f"{_num(n['dep_ds']['mean'], 'J', 0)} / {_num(n['dep_tg']['mean'], 'J', 0)}"),
@@ -117,24 +129,34 @@ def _phases(n: dict[str, Any]) -> list[str]:
          f"{_num(n['vnet_ds']['mean'], 'm/s', 1)} / {_num(n['vnet_tg']['mean'], 'm/s', 1)}"),
     ]
     return ["## Two phases: dynamic soaring then targeted gliding", "",
-            f"{n['successful_flights']} successful flights of {n['episodes']} episodes.", ""] + _table(rows) + \
+            f"{n['successful_flights']} successful flights of {n['episodes']} episodes. A flight without a t* "
+            "has no TG phase to test, so the first SiR counts it as not significant and the second leaves it out.",
+            "", f"Scenarios: {PAPER['scenarios']}; `phases_scenarios.png` draws the first successful flight with a t* "
+            "of each (ground track coloured by altitude, kinematics, angles, controls).", ""] + _table(rows) + \
         _figures(n["figures"])
 
 
 def _control(n: dict[str, Any]) -> list[str]:
     ds, tg = n["phases"]["DS"], n["phases"]["TG"]
-    c = n["condition"]
+    c, w = n["condition"], n["wind_thresholds"]
+    low, high = (f"{f:g} w_ref" for f in w["fractions_of_w_ref"])
+    band = f"|w| < {low} / > {high}"
     rows = [
         ("TG mean |phi|", PAPER["control_tg"], _num(tg["mean_abs_bank_deg"], "deg", 1)),
-        ("DS mean C_L, |w| < 5 / > 10 m/s", PAPER["control_cl"],
+        (f"DS mean C_L, {band}", PAPER["control_cl"],
          f"{_num(ds['mean_lift_coefficient_low_wind'])} / {_num(ds['mean_lift_coefficient_high_wind'])}"),
-        ("DS mean phi, |w| < 5 / > 10 m/s", PAPER["control_phi"],
+        (f"DS mean phi, {band}", PAPER["control_phi"],
          f"{_num(ds['mean_bank_deg_low_wind'], 'deg', 1)} / {_num(ds['mean_bank_deg_high_wind'], 'deg', 1)}"),
         ("samples DS / TG", "cells with > 100 samples from 1000 flights", f"{ds['samples']} / {tg['samples']}"),
     ]
     return ["## Control law", "",
             f"Condition psi_t = {c['psi_t_deg']:g} deg, w_ref = {c['w_ref']:g} m/s, delta = {c['delta']:g} m; "
-            f"success {_ci(n['outcomes']['success'])}.", ""] + _table(rows) + _figures(n["figures"])
+            f"success {_ci(n['outcomes']['success'])}.", "",
+            f"Low and high wind are relative to w_ref: {low} = {_num(w['low'], 'm/s', 1)} (below the layer's "
+            f"middle, z < z0) and {high} = {_num(w['high'], 'm/s', 1)} (above z0 + 2.2 delta). The logistic "
+            "layer's wind only approaches w_ref, so |w| > w_ref (the paper's 10 m/s circle at w_ref = 10 m/s) "
+            "never happens; the dashed circles in the (w_x_e, w_y_e) plane are these two and w_ref.",
+            ""] + _table(rows) + _figures(n["figures"])
 
 
 def _generalization(n: dict[str, Any]) -> list[str]:
@@ -155,18 +177,31 @@ def _generalization(n: dict[str, Any]) -> list[str]:
     rows.append(("SR by noise sigma", PAPER["noise"],
                  "; ".join(f"{s:g}: {_pct(r, 0)}" for s, r in zip(noise["x_values"], noise["success_rate"]))))
     wd = n["wind_direction"]["curve"]
-    rows.append(("SR by psi_w", PAPER["wind_direction"],
+    rows.append(("SR by psi_w (E1 policy; the G1 half of Fig. S1-2 is not run: no G1 policy yet)",
+                 PAPER["wind_direction"],
                  "; ".join(f"{p:g} deg: {_pct(r, 0)}" for p, r in zip(wd["x_values"], wd["success_rate"]))))
     env = n["envelope"]["w_ref"]
-    rows.append(("mean ground speed by w_ref", PAPER["envelope"] + "; albatross ~16 m/s",
+    rows.append(("mean ground speed by w_ref", f"{PAPER['envelope']}; {PAPER['albatross_ground_speed']}",
                  "; ".join(f"{w} m/s: {_num(s['mean_ground_speed'], 'm/s', 1)}" for w, s in env.items())))
     d = n["eta_epsilon"]
     rows.append(("eta-epsilon correlation (means)", PAPER["eta_epsilon"],
                  f"r = {_num(d['correlation'])} (eta {_num(d['eta_mean'])}, epsilon {_num(d['epsilon_mean'])}, "
                  f"{d['samples']} windows)"))
+    examples = [(title, e) for flights in n["examples"].values() for title, e in flights.items()]
+    rows.append(("example flights (outcome)", "; ".join(PAPER[k] for k in
+                                                          ("wind_examples", "navigation_examples",
+                                                           "wind_direction_examples")),
+                 "; ".join(f"{t}: {'none' if e is None else e['outcome']}" for t, e in examples)))
     return ["## Generalization", "",
-            f"{n['episodes_per_cell']} episodes per grid cell, {n['episodes_per_line']} per psi_t-binned cell.",
-            ""] + _table(rows) + _figures(n["figures"])
+            f"{n['episodes_per_cell']} episodes per grid cell, {n['episodes_per_line']} per psi_t-binned cell.", "",
+            "Example flights: the first flight with the wanted outcome (success; a timeout for the upwind-moving "
+            "target) of a few episodes per condition. The paper's Fig. 4 A/C flight has speed and shear varying "
+            "together; `ds_sim.config.WindModulation` modulates one parameter per layer, so "
+            "`generalization_wind_examples.png` flies each modulated layer on its own over the map of H(p). "
+            "Fig. S1-2 B (a geocentric G1 policy against psi_w) is not run: no G1 policy exists yet; the "
+            "observation ablation sweep (`python -m ds_mission.sweep --study obs`) will train one, and the "
+            "wind-direction sweep of this suite then gives that half.", ""] + \
+        _table(rows) + _figures(n["figures"])
 
 
 def _array(rows: list) -> np.ndarray:

@@ -124,7 +124,8 @@ def binned_mean_2d(
     return Map2D(names[0], names[1], xe, ye, mean, count)
 
 
-def mean_std(values: list[float] | np.ndarray) -> dict[str, float]:
-    """Mean and sample standard deviation (ddof = 1; 0 for a single value) of a few numbers."""
+def mean_std(values: list[float] | np.ndarray) -> dict[str, float | None]:
+    """Mean and sample standard deviation (ddof = 1; None for a single value, which has no
+    spread) of a few numbers."""
     v = np.asarray(values, dtype=float)
-    return {"mean": float(v.mean()), "std": float(v.std(ddof=1)) if v.size > 1 else 0.0, "n": int(v.size)}
+    return {"mean": float(v.mean()), "std": float(v.std(ddof=1)) if v.size > 1 else None, "n": int(v.size)}

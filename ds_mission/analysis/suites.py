@@ -5,10 +5,11 @@ Suites (``SUITES`` in :mod:`ds_mission.analysis.config`):
 - ``test``: the paper's Test SR protocol, ``test_episodes`` over the full test distribution
   per policy (mean +- std over several policies/checkpoints), outcomes by psi_t and w_ref bins.
 - ``maps``: success, crash and timeout maps over (psi_t, w_ref) and (w_ref, delta) (Fig. 1 I-J).
-- ``phases``: t*, SiR and the phase budgets, their maps (Fig. 2 E-P, Fig. S2), and one flight's
-  time series (Fig. 2 A-D).
+- ``phases``: t*, SiR and the phase budgets, their maps (Fig. 2 E-P, Fig. S2-2), one flight's
+  time series (Fig. 2 A-D) and the five scenarios of Fig. S2-1.
 - ``control``: the control-law heatmaps at a fixed condition, per phase (Fig. 3, Fig. S3-1).
-- ``generalization``: the out-of-distribution sweeps of :mod:`ds_mission.analysis.generalization`.
+- ``generalization``: the out-of-distribution sweeps of :mod:`ds_mission.analysis.generalization`
+  and their example flights (Fig. 4 A-C and G, Fig. S1-2 C-F, Fig. S4-2).
 
 Every number returned is JSON-ready; figure file names are listed under ``"figures"``.
 """
@@ -27,8 +28,8 @@ from ds_mission.analysis.config import EvaluationSettings
 from ds_mission.analysis.control_law import control_maps, control_samples
 from ds_mission.analysis.evaluation import (PolicyHandle, evaluation_config, outcome_maps, outcome_summary,
                                             outcomes_by_bin)
-from ds_mission.analysis.generalization import (all_cells, envelope, eta_epsilon_density, keyed_grid, psi_t_grid,
-                                                rate_curve)
+from ds_mission.analysis.generalization import (all_cells, envelope, eta_epsilon_density, example_flights, keyed_grid,
+                                                psi_t_grid, rate_curve)
 from ds_mission.analysis.parallel import Cell, CellResult, run_cells
 from ds_mission.analysis.phases import example_flight, phase_maps, phase_summary, phase_table
 from ds_mission.analysis.statistics import mean_std
@@ -109,8 +110,12 @@ def run_phases(run: SuiteRun) -> dict[str, Any]:
     s, p = run.settings, run.settings.phases
     reducer = partial(phase_table, settings=p)
     table = run.run([Cell("phases", run.config(), s.phase_episodes, s.seed, reducer=reducer)], "phases")[0].reduced
-    example_cell = Cell("phases example", run.config(**p.example.scenario_overrides()), 20, s.seed, keep=True)
-    example = example_flight(run.run([example_cell], "phases example")[0].evaluation, p)  # type: ignore[arg-type]
+    conditions = (p.example, *p.scenarios)
+    example_cells = [Cell(f"phases example {c.psi_t_deg:g} deg {c.w_ref:g} m/s {c.delta:g} m",
+                          run.config(**c.scenario_overrides()), p.example_episodes, s.seed, keep=True)
+                     for c in conditions]
+    example, *scenarios = [example_flight(r.evaluation, p)  # type: ignore[arg-type]
+                           for r in run.run(example_cells, "phases examples")]
     numbers: dict[str, Any] = {"episodes": s.phase_episodes, **phase_summary(table)}
     has = np.isfinite(table["t_star"])
     for label, sel in (("downwind_psi_t_below_60", table["psi_t_deg"] < 60.0),
@@ -125,10 +130,17 @@ def run_phases(run: SuiteRun) -> dict[str, Any]:
         numbers[f"maps_{x}|{y}"] = {k: v.to_dict() for k, v in maps.items()}
         fig_names.append(run.figure(figures.phase_maps_figure, f"phases_maps_{x}_{y}.png", maps))
     fig_names.append(run.figure(figures.time_series_figure, "phases_time_series.png", example))
-    numbers["example"] = None if example is None else {
-        k: example[k] for k in ("episode", "t_star", "z0", "delta", "psi_t_deg", "w_ref")}
+    fig_names.append(run.figure(figures.scenario_figure, "phases_scenarios.png", scenarios))
+    numbers["example"] = _example_numbers(example)
+    numbers["scenarios"] = [_example_numbers(e) for e in scenarios]
     numbers["figures"] = fig_names
     return numbers
+
+
+def _example_numbers(example: dict[str, Any] | None) -> dict[str, Any] | None:
+    """The mission and outcome of an example flight (None: no flight to draw)."""
+    return None if example is None else {
+        k: example[k] for k in ("episode", "outcome", "t_star", "z0", "delta", "psi_t_deg", "w_ref", "psi_w_deg")}
 
 
 def run_control(run: SuiteRun) -> dict[str, Any]:
@@ -141,9 +153,11 @@ def run_control(run: SuiteRun) -> dict[str, Any]:
     numbers: dict[str, Any] = {"condition": c.condition.__dict__, "episodes": s.control_episodes,
                                "outcomes": outcome_summary(result.episodes), "phases": {}}
     wind = np.hypot(samples["w_x_e"], samples["w_y_e"])
+    low_wind, high_wind = (f * c.condition.w_ref for f in c.wind_fractions)
+    numbers["wind_thresholds"] = {"fractions_of_w_ref": list(c.wind_fractions), "low": low_wind, "high": high_wind}
     for code, phase in enumerate(("DS", "TG")):
         sel = samples["phase"] == code
-        low, high = sel & (wind < c.wind_circles[0]), sel & (wind > c.wind_circles[-1])
+        low, high = sel & (wind < low_wind), sel & (wind > high_wind)
         numbers["phases"][phase] = {
             "samples": int(sel.sum()),
             "mean_abs_bank_deg": _mean(np.abs(samples["bank_deg"][sel])),
@@ -156,7 +170,7 @@ def run_control(run: SuiteRun) -> dict[str, Any]:
                        for ph, planes in maps.items()}
     numbers["figures"] = [
         run.figure(figures.control_law_figure, f"control_law_{phase}.png", maps[phase], samples, code,
-                   config.glider, c.load_limit, c.wind_circles)
+                   config.glider, c.load_limit, (low_wind, high_wind, c.condition.w_ref))
         for code, phase in enumerate(("DS", "TG"))
     ]
     return numbers
@@ -179,6 +193,7 @@ def run_generalization(run: SuiteRun) -> dict[str, Any]:
     env = envelope(by_sweep["envelope"], g.envelope_heading_bins)
     density = eta_epsilon_density(by_sweep["eta_epsilon"][0], g.eta_bins)
     noise = rate_curve(by_sweep["noise"], "noise")
+    examples = {name: example_flights(by_sweep[name]) for name in sweeps if name.startswith("example_")}
     numbers: dict[str, Any] = {
         "episodes_per_cell": g.episodes_per_cell, "episodes_per_line": g.episodes_per_line,
         "wind": {k: {**v.to_dict(), **_wind_extremes(v)} for k, v in wind.items()},
@@ -188,6 +203,8 @@ def run_generalization(run: SuiteRun) -> dict[str, Any]:
         "wind_direction": {**direction.to_dict(), "curve": rate_curve(by_sweep["wind_direction"], "psi_w_deg")},
         "envelope": env,
         "eta_epsilon": density,
+        "examples": {name: {title: _example_numbers(e) for title, e in flights.items()}
+                     for name, flights in examples.items()},
     }
     numbers["figures"] = [
         run.figure(figures.sweep_grid_figure, "generalization_wind.png",
@@ -200,6 +217,13 @@ def run_generalization(run: SuiteRun) -> dict[str, Any]:
         run.figure(figures.sweep_grid_figure, "generalization_wind_direction.png", {"wind direction": direction}),
         run.figure(figures.envelope_figure, "generalization_envelope.png", env),
         run.figure(figures.eta_epsilon_figure, "generalization_eta_epsilon.png", density),
+        run.figure(figures.modulated_wind_figure, "generalization_wind_examples.png", examples["example_modulated"],
+                   g.example_length),
+        run.figure(figures.tracks_figure, "generalization_navigation_examples.png",
+                   {**examples["example_targets"], **examples["example_moving"]}),
+        run.figure(figures.moving_target_figure, "generalization_moving_examples.png", examples["example_moving"]),
+        run.figure(figures.tracks_figure, "generalization_wind_direction_examples.png",
+                   examples["example_wind_direction"]),
     ]
     return numbers
 
