@@ -96,6 +96,7 @@ class StackConfig:
     start_timeout: float = 60.0  # s wall clock for every node to come up and match
     flight_timeout: float = 900.0  # s wall clock for the whole flight (the launcher gives up)
     threads: int = 1  # torch threads of the policy node
+    domain_id: int | None = None  # ROS domain of the run; None: ROS_DOMAIN_ID, else a fresh one (run_domain_id)
 
     @property
     def roles(self) -> tuple[str, ...]:
@@ -318,7 +319,7 @@ def fly(stack: StackConfig, progress: Callable[[Status], None] | None = None,
     The nodes die with the thread that calls this (parent-death signal): call it from a thread
     that outlives the flight."""
     configs = preflight(stack) if configs is None else configs
-    domain_id, _ = run_domain_id()
+    domain_id = run_domain_id()[0] if stack.domain_id is None else stack.domain_id
     started = time.monotonic()
     result = (_fly_in_process if stack.in_process else _fly_processes)(stack, configs, progress, started, domain_id)
     result.domain_id = domain_id

@@ -11,7 +11,8 @@ Exits 0 when the mission succeeds, 1 on a crash or timeout, 2 when the stack can
 (refused input, a node that died, no outcome), 3 when the recorder died (the bag is repaired),
 130 on Ctrl-C, which stops every node and leaves a valid bag (ds_mission/exit_codes.py).
 Node logs go to OUT/logs/, the bag to OUT/bag/ (OUT defaults to runs/stack/<date-time>; an
-existing run is never overwritten). Without ROS_DOMAIN_ID the run flies in a fresh ROS domain.
+existing run is never overwritten). Without ROS_DOMAIN_ID the run flies in a fresh ROS domain
+(printed at the start: set ROS_DOMAIN_ID to it to reach the stack, e.g. with swap_policy.py).
 """
 
 from __future__ import annotations
@@ -26,6 +27,7 @@ from pathlib import Path
 import ds_msgs_py  # noqa: F401  (loopback discovery before rclpy loads)
 from ds_mission.exit_codes import INTERRUPTED, ArgumentParser, fail
 from ds_mission.stack import StackConfig, StackError, fly, preflight
+from ds_msgs_py.ros_env import run_domain_id
 from ds_msgs_py.topics import Status
 from ds_policy.policy_file import POLICY_DIR
 
@@ -86,7 +88,7 @@ def stack_config(args: argparse.Namespace) -> StackConfig:
     return StackConfig(policy=args.policy, mode=args.mode, rtf=args.rtf, seed=args.seed, options=options, env=env,
                        record=not args.no_record, out=out, in_process=args.in_process,
                        answer_timeout=args.answer_timeout, failsafe_timeout=args.failsafe_timeout,
-                       flight_timeout=args.flight_timeout)
+                       flight_timeout=args.flight_timeout, domain_id=run_domain_id()[0])
 
 
 class Progress:
@@ -118,7 +120,8 @@ def main(argv: list[str] | None = None) -> int:
         return fail("run_stack", exc)
     print(f"flying {args.policy} ({stack.mode}{f' x{stack.rtf:g}' if stack.mode == 'realtime' else ''}, "
           f"{'one process' if stack.in_process else 'separate processes'}, "
-          f"{'recording to ' + str(stack.bag_path) if stack.record else 'not recording'})", flush=True)
+          f"{'recording to ' + str(stack.bag_path) if stack.record else 'not recording'}, "
+          f"ROS domain {stack.domain_id})", flush=True)
     try:
         result = fly(stack, None if args.quiet else Progress(), configs)
     except StackError as exc:

@@ -1,16 +1,20 @@
-"""Shared pieces of the ROS stack tests: reference env flights, bag contents, subprocess runs."""
+"""Shared pieces of the ROS stack tests (and benchmarks/faults.py): reference env flights, bag contents,
+subprocess runs, a launcher to act on while it flies."""
 
 from __future__ import annotations
 
+import fcntl
+import json
 import os
 import random
+import re
 import signal
 import subprocess
 import sys
 import time
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, Callable
 
 import numpy as np
 
@@ -21,7 +25,7 @@ from rclpy.parameter import Parameter
 from rclpy.parameter_client import AsyncParameterClient
 
 from ds_mission.bag import read_bag
-from ds_mission.stack import Monitor, ProcessGroup, StackConfig, node_configs
+from ds_mission.stack import MODULES, Monitor, ProcessGroup, StackConfig, node_configs
 from ds_msgs_py.topics import STATE_LABELS
 from ds_policy.policy_file import load_policy
 from ds_sim.config import EnvConfig, make_config
@@ -29,6 +33,11 @@ from ds_sim.env import DynamicSoaringEnv
 
 REPO = Path(__file__).resolve().parents[1]
 SHIPPED = REPO / "ds_policy" / "policies" / "default.pt"
+LONG = ["--seed", "3", "--options", json.dumps({"state": {"z": 60.0}}), "--max-decisions", "2000",
+        "--mode", "realtime", "--rtf", "2"]  # up to a minute of wall clock: long enough to act on
+SHORT = ["--seed", "3", "--options", json.dumps({"state": {"z": 20.0}}), "--max-decisions", "120",
+         "--mode", "realtime", "--rtf", "4"]  # a 120-decision glide, ~2 s of wall clock
+SHM = Path("/dev/shm")
 
 
 @dataclass
@@ -184,3 +193,106 @@ def clean_dds_shm() -> None:
     tool = Path(sys.prefix) / "tools" / "fastdds" / "fastdds.py"
     if tool.exists():
         subprocess.run([sys.executable, str(tool), "shm", "clean"], capture_output=True, timeout=60)
+
+
+class Launcher:
+    """``scripts/run_stack.py ARGS --out DIR`` in a session of its own; output in a file."""
+
+    def __init__(self, work: Path, args: list[str], env: dict[str, str] | None = None) -> None:
+        """Start it with ``--out work/run``, its output to ``work/launcher.out``, in ``env`` (default:
+        this environment in a fresh ROS domain)."""
+        self.run_dir = work / "run"
+        self.log = work / "launcher.out"
+        env = {**os.environ, "ROS_DOMAIN_ID": fresh_domain()} if env is None else env
+        with self.log.open("w") as out:
+            self.proc = subprocess.Popen([sys.executable, "scripts/run_stack.py", *args, "--out", str(self.run_dir)],
+                                         cwd=REPO, stdout=out, stderr=subprocess.STDOUT, env=env,
+                                         start_new_session=True)
+
+    def output(self) -> str:
+        """Everything it printed so far (stdout and stderr)."""
+        return self.log.read_text(errors="replace")
+
+    def wait_for(self, condition: Callable[[], bool], timeout: float, what: str) -> None:
+        """Poll ``condition()`` every 0.1 s; fail after ``timeout`` s or when the launcher ended without it."""
+        deadline = time.monotonic() + timeout
+        while not condition():
+            if time.monotonic() > deadline or self.proc.poll() is not None and not condition():
+                raise AssertionError(f"no {what} within {timeout} s (launcher: {self.proc.poll()}):\n"
+                                     f"{self.output()[-3000:]}")
+            time.sleep(0.1)
+
+    def sim_time(self) -> float:
+        """The newest progress line's simulation time (s)."""
+        times = re.findall(r"t = +([0-9.]+) s", self.output())
+        return float(times[-1]) if times else 0.0
+
+    def wait_flying(self, seconds: float = 1.0) -> None:
+        """Until a progress line shows the flight past ``seconds`` s of simulation time."""
+        self.wait_for(lambda: self.sim_time() > seconds, 90, f"flight past t = {seconds} s")
+
+    def nodes(self) -> dict[str, int]:
+        """role -> pid of the launcher's node processes (its children, by their module)."""
+        roles = {module: role for role, module in MODULES.items()}
+        found: dict[str, int] = {}
+        try:
+            children = Path(f"/proc/{self.proc.pid}/task/{self.proc.pid}/children").read_text().split()
+        except FileNotFoundError:  # the launcher is gone
+            return found
+        for pid in children:
+            try:
+                argv = Path(f"/proc/{pid}/cmdline").read_bytes().split(b"\0")
+            except FileNotFoundError:
+                continue
+            module = argv[argv.index(b"-m") + 1].decode() if b"-m" in argv else ""
+            if module in roles:
+                found[roles[module]] = int(pid)
+        return found
+
+    def kill_node(self, role: str) -> None:
+        os.kill(self.nodes()[role], signal.SIGKILL)
+
+    def finish(self, timeout: float) -> int:
+        """Its exit code; fails if it runs longer than ``timeout`` s."""
+        try:
+            return self.proc.wait(timeout=timeout)
+        except subprocess.TimeoutExpired:
+            raise AssertionError(f"the launcher did not end within {timeout} s:\n{self.output()[-3000:]}") from None
+
+    def close(self) -> None:
+        """Whatever the test did: no process of this launch survives it."""
+        pids = list(self.nodes().values()) if self.proc.poll() is None else []
+        if self.proc.poll() is None:
+            os.killpg(self.proc.pid, signal.SIGKILL)
+            self.proc.wait(timeout=10)
+        for pid in pids:
+            try:
+                os.kill(pid, signal.SIGKILL)
+            except ProcessLookupError:
+                pass
+
+
+def alive(pid: int) -> bool:
+    """Whether process ``pid`` runs (neither gone nor a zombie)."""
+    try:
+        return Path(f"/proc/{pid}/stat").read_text().split(") ")[1][0] != "Z"
+    except FileNotFoundError:
+        return False
+
+
+def unlocked_segments(names: set[str]) -> list[str]:
+    """The Fast DDS segments and ports among ``names`` whose ``_el`` lock no live process holds."""
+    zombies = []
+    for name in sorted(n for n in names if n.endswith("_el")):
+        try:
+            fd = os.open(SHM / name, os.O_WRONLY | os.O_APPEND)  # never creates one
+        except FileNotFoundError:
+            continue
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+            zombies.append(name)
+        except BlockingIOError:
+            pass
+        finally:
+            os.close(fd)
+    return zombies

@@ -8,7 +8,6 @@ once its progress lines show the flight going; every wait polls with a deadline.
 
 from __future__ import annotations
 
-import fcntl
 import importlib.util
 import json
 import os
@@ -18,7 +17,6 @@ import subprocess
 import sys
 import time
 from pathlib import Path
-from typing import Callable
 
 import pytest
 from mcap.reader import make_reader
@@ -26,89 +24,15 @@ from rosbags.highlevel import AnyReader
 
 from ds_mission.bag import is_finalized, read_bag
 from ds_mission.exit_codes import CANNOT_RUN, FLIGHT_FAILED, INTERRUPTED, RECORDER_DIED, one_line
-from ds_mission.stack import MODULES
 from ds_msgs_py.ros_env import domain_in_use, run_domain_id
 from ds_policy.policy_file import PolicyFileError, export_policy, load_policy, read_metadata
 from ds_policy.stand_in import StandInActor, export_stand_in
-from ros_helpers import REPO, fresh_domain
-
-LONG = ["--seed", "3", "--options", json.dumps({"state": {"z": 60.0}}), "--max-decisions", "2000",
-        "--mode", "realtime", "--rtf", "2"]  # up to a minute of wall clock: long enough to act on
-SHORT = ["--seed", "3", "--options", json.dumps({"state": {"z": 20.0}}), "--max-decisions", "120",
-         "--mode", "realtime", "--rtf", "4"]  # a 120-decision glide, ~2 s of wall clock
-SHM = Path("/dev/shm")
+from ros_helpers import LONG, REPO, SHM, SHORT, Launcher, alive, fresh_domain, unlocked_segments
 
 
 @pytest.fixture(scope="module")
 def policy(tmp_path_factory) -> Path:
     return export_stand_in(tmp_path_factory.mktemp("policy") / "a.pt")
-
-
-class Launcher:
-    """``scripts/run_stack.py ARGS --out DIR`` in a session of its own; output in a file."""
-
-    def __init__(self, tmp_path: Path, args: list[str], env: dict[str, str] | None = None) -> None:
-        self.run_dir = tmp_path / "run"
-        self.log = tmp_path / "launcher.out"
-        env = {**os.environ, "ROS_DOMAIN_ID": fresh_domain()} if env is None else env
-        with self.log.open("w") as out:
-            self.proc = subprocess.Popen([sys.executable, "scripts/run_stack.py", *args, "--out", str(self.run_dir)],
-                                         cwd=REPO, stdout=out, stderr=subprocess.STDOUT, env=env,
-                                         start_new_session=True)
-
-    def output(self) -> str:
-        return self.log.read_text(errors="replace")
-
-    def wait_for(self, condition: Callable[[], bool], timeout: float, what: str) -> None:
-        deadline = time.monotonic() + timeout
-        while not condition():
-            if time.monotonic() > deadline or self.proc.poll() is not None and not condition():
-                raise AssertionError(f"no {what} within {timeout} s (launcher: {self.proc.poll()}):\n"
-                                     f"{self.output()[-3000:]}")
-            time.sleep(0.1)
-
-    def sim_time(self) -> float:
-        """The newest progress line's simulation time (s)."""
-        times = re.findall(r"t = +([0-9.]+) s", self.output())
-        return float(times[-1]) if times else 0.0
-
-    def wait_flying(self, seconds: float = 1.0) -> None:
-        self.wait_for(lambda: self.sim_time() > seconds, 90, f"flight past t = {seconds} s")
-
-    def nodes(self) -> dict[str, int]:
-        """role -> pid of the launcher's node processes (its children, by their module)."""
-        roles = {module: role for role, module in MODULES.items()}
-        found = {}
-        for pid in Path(f"/proc/{self.proc.pid}/task/{self.proc.pid}/children").read_text().split():
-            try:
-                argv = Path(f"/proc/{pid}/cmdline").read_bytes().split(b"\0")
-            except FileNotFoundError:
-                continue
-            module = argv[argv.index(b"-m") + 1].decode() if b"-m" in argv else ""
-            if module in roles:
-                found[roles[module]] = int(pid)
-        return found
-
-    def kill_node(self, role: str) -> None:
-        os.kill(self.nodes()[role], signal.SIGKILL)
-
-    def finish(self, timeout: float) -> int:
-        try:
-            return self.proc.wait(timeout=timeout)
-        except subprocess.TimeoutExpired:
-            raise AssertionError(f"the launcher did not end within {timeout} s:\n{self.output()[-3000:]}") from None
-
-    def close(self) -> None:
-        """Whatever the test did: no process of this launch survives it."""
-        pids = list(self.nodes().values()) if self.proc.poll() is None else []
-        if self.proc.poll() is None:
-            os.killpg(self.proc.pid, signal.SIGKILL)
-            self.proc.wait(timeout=10)
-        for pid in pids:
-            try:
-                os.kill(pid, signal.SIGKILL)
-            except ProcessLookupError:
-                pass
 
 
 @pytest.fixture
@@ -122,26 +46,6 @@ def launch(tmp_path):
     yield start
     for launcher in launched:
         launcher.close()
-
-
-def alive(pid: int) -> bool:
-    try:
-        return Path(f"/proc/{pid}/stat").read_text().split(") ")[1][0] != "Z"
-    except FileNotFoundError:
-        return False
-
-
-def unlocked_segments(names: set[str]) -> list[str]:
-    """The Fast DDS segments and ports among ``names`` whose ``_el`` lock no live process holds."""
-    zombies = []
-    for name in sorted(n for n in names if n.endswith("_el")):
-        try:
-            with (SHM / name).open("ab") as f:
-                fcntl.flock(f, fcntl.LOCK_EX | fcntl.LOCK_NB)
-                zombies.append(name)
-        except (BlockingIOError, FileNotFoundError):
-            pass
-    return zombies
 
 
 # ---------------------------------------------------------------------------------- lifetime
@@ -199,7 +103,7 @@ def test_a_node_killed_mid_flight_ends_it_at_once_naming_the_node(launch, policy
 
 def test_a_recorder_killed_mid_flight_is_reported_and_its_bag_repaired(launch, policy):
     run = launch(["--policy", str(policy), *SHORT])
-    run.wait_flying(0.5)
+    run.wait_flying(2.0)
     run.kill_node("recorder")
     assert run.finish(60) == RECORDER_DIED, run.output()
     out = run.output()
