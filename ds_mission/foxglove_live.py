@@ -19,7 +19,7 @@ from dataclasses import dataclass
 import foxglove
 from rosbags.typesys import Stores, get_typestore
 
-from ds_msgs_py.node_tools import StackNode, declare_config, run_node, subscription
+from ds_msgs_py.node_tools import StackNode, declare_config, node_arguments, run_node, subscription
 from ds_msgs_py.topics import TOPICS
 
 
@@ -72,8 +72,8 @@ class LiveNode(StackNode):
 
 
 def main(args: list[str] | None = None) -> int:
-    """``ds-foxglove-live [--ros-args -p port:=8765]``"""
-    return run_node(lambda: LiveNode(), args)
+    """``ds-foxglove-live [--port 8765] [--host 127.0.0.1]``"""
+    return run_node(LiveNode, node_arguments(args, LiveConfig))
 
 
 if __name__ == "__main__":

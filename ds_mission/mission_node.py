@@ -32,7 +32,7 @@ from diagnostic_msgs.msg import DiagnosticStatus
 
 from ds_mission.judge import MissionJudge, Verdict
 from ds_mission.viz import FlightDrawing, energy_vector, mission_markers
-from ds_msgs_py.node_tools import StackNode, declare_config, publisher, run_node, subscription
+from ds_msgs_py.node_tools import StackNode, declare_config, node_arguments, publisher, run_node, subscription
 from ds_msgs_py.topics import (
     MISSION_STATUS_NAME,
     RUNNING,
@@ -205,8 +205,8 @@ class MissionNode(StackNode):
 
 
 def main(args: list[str] | None = None) -> int:
-    """``ds-mission-node --ros-args -p seed:=3 -p options:='{"psi_t_deg": 90}'``"""
-    return run_node(MissionNode, args)
+    """``ds-mission-node --seed 3 --options '{"psi_t_deg": 90}'`` (or ``--ros-args -p seed:=3 ...``)"""
+    return run_node(MissionNode, node_arguments(args, MissionConfig))
 
 
 if __name__ == "__main__":

@@ -25,7 +25,7 @@ from pathlib import Path
 from ds_mission.bag import DEFAULT_CHUNK_BYTES, BagWriter
 from diagnostic_msgs.msg import DiagnosticStatus
 
-from ds_msgs_py.node_tools import StackNode, declare_config, publisher, run_node, subscription
+from ds_msgs_py.node_tools import StackNode, declare_config, node_arguments, publisher, run_node, subscription
 from ds_msgs_py.topics import RECORDER, RECORDER_STATUS_NAME, TOPICS, Status, pack_status
 
 
@@ -90,8 +90,8 @@ class RecorderNode(StackNode):
 
 
 def main(args: list[str] | None = None) -> int:
-    """``ds-recorder --ros-args -p out:=runs/bags/flight``"""
-    return run_node(RecorderNode, args)
+    """``ds-recorder --out runs/bags/flight`` (or ``--ros-args -p out:=runs/bags/flight``)"""
+    return run_node(RecorderNode, node_arguments(args, RecorderConfig))
 
 
 if __name__ == "__main__":

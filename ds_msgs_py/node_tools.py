@@ -11,6 +11,7 @@ from __future__ import annotations
 import dataclasses
 import json
 import os
+import sys
 import typing
 from typing import Any, Callable, Iterable, TypeVar
 
@@ -22,7 +23,7 @@ from rclpy.parameter import Parameter
 from rclpy.publisher import Publisher
 from rclpy.subscription import Subscription
 
-from ds_msgs_py.ros_env import DISCOVERY_RANGE
+from ds_msgs_py.ros_env import DISCOVERY_RANGE, network_opt_in
 from ds_msgs_py.topics import TOPICS
 
 C = TypeVar("C")
@@ -166,6 +167,31 @@ def spin_until(executor: SingleThreadedExecutor, done: Callable[[], bool], timeo
             executor.spin_once(timeout_sec=timeout_sec)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
+
+
+def node_arguments(argv: list[str] | None, config_cls: type) -> list[str]:
+    """A node's command line as rclpy takes it: ``--NAME VALUE`` (or ``--NAME=VALUE``) for a field
+    of the node's config becomes ``-p NAME:=VALUE`` in ``--ros-args``; the network opt-in flags
+    (``--discovery``, ``--peers``, already applied by ``ds_msgs_py``'s import) are dropped;
+    anything else passes as it is. ``argv`` None: ``sys.argv``."""
+    _, rest = network_opt_in(sys.argv if argv is None else list(argv))
+    names = {f.name for f in dataclasses.fields(config_cls)}
+    params: list[str] = []
+    out: list[str] = []
+    items = iter(rest)
+    for item in items:
+        flag, equals, value = item.partition("=")
+        name = flag[2:].replace("-", "_") if flag.startswith("--") else ""
+        if name in names:
+            params += ["-p", f"{name}:={value if equals else next(items, '')}"]
+        else:
+            out.append(item)
+    if not params:
+        return out
+    if "--ros-args" in out:
+        at = out.index("--ros-args") + 1
+        return [*out[:at], *params, *out[at:]]
+    return [*out, "--ros-args", *params]
 
 
 def run_node(make_node: Callable[[], Node], args: list[str] | None = None) -> int:

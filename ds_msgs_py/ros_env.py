@@ -1,4 +1,5 @@
-"""Keep DDS on loopback: call :func:`configure_ros_environment` before importing rclpy.
+"""Keep DDS on loopback unless asked otherwise: call :func:`configure_ros_environment` before
+importing rclpy.
 
 Fast DDS discovery multicasts on every interface by default. Every entry point, test and
 script of this project sets ``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST`` (unless the user set it
@@ -41,8 +42,42 @@ def run_domain_id() -> tuple[int, bool]:
     return next((d for d in candidates if not domain_in_use(d)), candidates[0]), False
 
 
-def configure_ros_environment() -> None:
-    """Set the loopback discovery range and the ament prefix the pip wheels leave unset."""
+STATIC_PEERS = "ROS_STATIC_PEERS"
+DISCOVERY_CHOICES = {"localhost": "LOCALHOST", "subnet": "SUBNET", "system_default": "SYSTEM_DEFAULT", "off": "OFF"}
+
+
+def network_opt_in(argv: list[str]) -> tuple[dict[str, str], list[str]]:
+    """The environment that ``--discovery RANGE`` and ``--peers HOST[,HOST]`` in ``argv`` ask for
+    (``ROS_AUTOMATIC_DISCOVERY_RANGE``, ``ROS_STATIC_PEERS``), and ``argv`` without them. The
+    explicit opt-in to leave loopback (hardware in the loop across computers)."""
+    wanted: dict[str, str] = {}
+    rest: list[str] = []
+    items = iter(argv)
+    for item in items:
+        flag, _, value = item.partition("=")
+        if flag not in ("--discovery", "--peers"):
+            rest.append(item)
+            continue
+        value = value or next(items, "")
+        if flag == "--discovery":
+            if value not in DISCOVERY_CHOICES:
+                raise SystemExit(f"--discovery must be one of {sorted(DISCOVERY_CHOICES)}, got {value!r}")
+            wanted[DISCOVERY_RANGE] = DISCOVERY_CHOICES[value]
+        else:
+            peers = [p.strip() for p in value.split(",") if p.strip()]
+            if not peers:
+                raise SystemExit("--peers needs HOST[,HOST...]")
+            wanted[STATIC_PEERS] = ";".join(peers)
+    return wanted, rest
+
+
+def configure_ros_environment(argv: list[str] | None = None) -> None:
+    """Set the discovery range (loopback unless the user set ``ROS_AUTOMATIC_DISCOVERY_RANGE``
+    or the command line opts in with ``--discovery``/``--peers``, see :func:`network_opt_in`)
+    and the ament prefix the pip wheels leave unset. Runs when ``ds_msgs_py`` is imported, which
+    every entry point does before rclpy loads."""
+    wanted, _ = network_opt_in(sys.argv[1:] if argv is None else argv)
+    os.environ.update(wanted)
     os.environ.setdefault(DISCOVERY_RANGE, "LOCALHOST")
     os.environ.setdefault("AMENT_PREFIX_PATH", sys.prefix)
     if os.environ.get("ROS_LOCALHOST_ONLY"):

@@ -20,7 +20,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ds_msgs_py.node_tools import GatedPublisher, StackNode, declare_config, run_node, subscription
+from ds_msgs_py.node_tools import GatedPublisher, StackNode, declare_config, node_arguments, run_node, subscription
 from ds_msgs_py.topics import (
     CORE_ROLES,
     STATE_LABELS,
@@ -147,8 +147,8 @@ class ObservationNode(StackNode):
 
 
 def main(args: list[str] | None = None) -> int:
-    """``ds-observation-node --ros-args -p policy:=PATH``"""
-    return run_node(ObservationNode, args)
+    """``ds-observation-node --policy PATH [--discovery subnet] [--peers HOST,...]`` (or ``--ros-args -p policy:=PATH``)"""
+    return run_node(ObservationNode, node_arguments(args, ObservationConfig))
 
 
 if __name__ == "__main__":

@@ -27,7 +27,7 @@ import torch
 from diagnostic_msgs.msg import DiagnosticStatus
 from rcl_interfaces.msg import SetParametersResult
 
-from ds_msgs_py.node_tools import GatedPublisher, StackNode, declare_config, publisher, run_node, subscription
+from ds_msgs_py.node_tools import GatedPublisher, StackNode, declare_config, node_arguments, publisher, run_node, subscription
 from ds_msgs_py.topics import (
     CORE_ROLES,
     POLICY_STATUS_NAME,
@@ -138,8 +138,9 @@ class PolicyNode(StackNode):
 
 
 def main(args: list[str] | None = None) -> int:
-    """``ds-policy-node --ros-args -p policy:=PATH`` (set ``policy`` again to swap in flight)."""
-    return run_node(PolicyNode, args)
+    """``ds-policy-node --policy PATH [--discovery subnet] [--peers HOST,...]`` (or ``--ros-args -p policy:=PATH``;
+    set ``policy`` again to swap in flight: ``scripts/swap_policy.py``)."""
+    return run_node(PolicyNode, node_arguments(args, PolicyConfig))
 
 
 if __name__ == "__main__":

@@ -34,7 +34,7 @@ from dataclasses import dataclass
 import numpy as np
 from diagnostic_msgs.msg import DiagnosticStatus
 
-from ds_msgs_py.node_tools import StackNode, StartGate, declare_config, publisher, run_node, subscription
+from ds_msgs_py.node_tools import StackNode, StartGate, declare_config, node_arguments, publisher, run_node, subscription
 from ds_msgs_py.topics import (
     CORE_ROLES,
     POLICY,
@@ -307,8 +307,8 @@ class SimulatorNode(StackNode):
 
 
 def main(args: list[str] | None = None) -> int:
-    """``ds-sim-node [--ros-args -p mode:=realtime -p rtf:=2.0 ...]``"""
-    return run_node(SimulatorNode, args)
+    """``ds-sim-node [--mode realtime --rtf 2.0 ...] [--discovery subnet] [--peers HOST,...]`` (or ``--ros-args -p ...``)"""
+    return run_node(SimulatorNode, node_arguments(args, SimConfig))
 
 
 if __name__ == "__main__":

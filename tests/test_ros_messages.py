@@ -189,3 +189,33 @@ def test_training_checkpoint_is_exported_on_load(tmp_path):
     (tmp_path / "junk.ckpt").write_bytes(b"junk")
     with pytest.raises(PolicyFileError, match="neither a policy file nor a usable training checkpoint"):
         load_any(str(tmp_path / "junk.ckpt"))
+
+
+def test_network_opt_in_and_friendly_node_arguments():
+    """``--discovery`` / ``--peers`` set the discovery variables when ds_msgs_py is imported,
+    before rclpy loads (checked in a fresh interpreter; nothing is started, no packet is sent);
+    a node's ``--NAME VALUE`` becomes its ROS parameter."""
+    import os
+    import subprocess
+    import sys
+
+    from ds_msgs_py.node_tools import node_arguments
+    from ds_msgs_py.ros_env import network_opt_in
+    from ds_policy.policy_node import PolicyConfig
+
+    probe = ("import sys; sys.argv += ['--policy', 'x.pt', '--discovery', 'subnet', '--peers=10.1.2.3, 10.1.2.4']; "
+             "import ds_msgs_py, os; print(os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'], os.environ['ROS_STATIC_PEERS'], "
+             "'rclpy' in sys.modules)")
+    env = {k: v for k, v in os.environ.items() if k not in ("ROS_AUTOMATIC_DISCOVERY_RANGE", "ROS_STATIC_PEERS")}
+    out = subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True, env=env, timeout=60)
+    assert out.stdout.split() == ["SUBNET", "10.1.2.3;10.1.2.4", "False"], out.stderr
+    plain = subprocess.run([sys.executable, "-c", "import ds_msgs_py, os; print(os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'])"],
+                           capture_output=True, text=True, env={**env, "ROS_AUTOMATIC_DISCOVERY_RANGE": "OFF"}, timeout=60)
+    assert plain.stdout.strip() == "OFF"  # the user's own setting is respected
+    assert network_opt_in(["--discovery=localhost", "a"]) == ({"ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST"}, ["a"])
+    with pytest.raises(SystemExit, match="--discovery must be"):
+        network_opt_in(["--discovery", "everywhere"])
+    assert node_arguments(["--policy", "f.pt", "--threads=2", "--peers", "h"], PolicyConfig) == [
+        "--ros-args", "-p", "policy:=f.pt", "-p", "threads:=2"]
+    assert node_arguments(["--ros-args", "-p", "a:=1", "--policy", "g.pt"], PolicyConfig) == [
+        "--ros-args", "-p", "policy:=g.pt", "-p", "a:=1"]
