@@ -26,11 +26,13 @@ Progress = Callable[[str], None]
 PLANNER = "cycle-tracker"
 
 
-def _grid() -> GeneralizationSettings:
-    return GeneralizationSettings(episodes_per_cell=20, episodes_per_line=40, modulated_parameters=("w_ref", "psi_w"),
-                                  lengths=(21.35, 40.0, 87.0, 256.0), intensities=(1.0,),
-                                  moving_speeds=(8.0, 16.0), moving_headings_deg=(-90.0, 0.0, 90.0),
-                                  noise_levels=(0.05, 0.1, 0.2))
+def reduced_grid(per_cell: int = 10, per_line: int = 20) -> GeneralizationSettings:
+    """The generalization grid of the comparison, ``per_cell`` missions per wind or moving-target
+    cell and ``per_line`` per noise level."""
+    return GeneralizationSettings(episodes_per_cell=per_cell, episodes_per_line=per_line,
+                                  modulated_parameters=("w_ref", "psi_w"), lengths=(21.35, 87.0, 256.0),
+                                  intensities=(1.0,), moving_speeds=(8.0, 16.0), moving_headings_deg=(-90.0, 90.0),
+                                  noise_levels=(0.05, 0.1))
 
 
 @dataclass(frozen=True)
@@ -38,10 +40,10 @@ class ComparisonSettings:
     """Episode counts and grids of the comparison (module docstring)."""
 
     policy: str = "default"
-    test_episodes: int = 150
-    grid: GeneralizationSettings = field(default_factory=_grid)
+    test_episodes: int = 40
+    grid: GeneralizationSettings = field(default_factory=reduced_grid)
     seed: int = 0
-    batch_size: int = 20
+    batch_size: int = 10
 
 
 def cells(settings: ComparisonSettings) -> dict[str, list[Cell]]:
