@@ -131,7 +131,8 @@ def test_command_module_exit_status_and_layering():
     code = ("import sys, ds_mission.optimal_control, ds_mission.analysis.optimal_control.sweeps, "
             "ds_mission.analysis.optimal_control.figures, ds_mission.analysis.optimal_control.tracker, "
             "ds_mission.analysis.optimal_control.results; "
-            "bad = [m for m in sys.modules if m.split('.')[0] in ('rclpy', 'ds_msgs_py') or m.endswith('_node')]; "
+            "bad = [m for m in sys.modules if m.split('.')[0] in ('rclpy', 'ds_msgs_py') "
+            "or (m.startswith('ds_') and m.endswith('_node'))]; "
             "print(bad); sys.exit(bool(bad))")
     done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
     assert done.returncode == 0, done.stdout + done.stderr

@@ -22,7 +22,6 @@ from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
-from ds_mission.analysis.optimal_control.compare import ComparisonSettings, compare, reduced_grid
 from ds_mission.analysis.optimal_control.config import SolverSettings, SweepSettings
 from ds_mission.analysis.optimal_control.cycles import WindCase, check_psi_t, solve_min_wind, solve_request
 from ds_mission.analysis.optimal_control.summary import write_summary
@@ -59,9 +58,9 @@ def _parser() -> argparse.ArgumentParser:
     cmp.add_argument("--out", type=Path, required=True)
     cmp.add_argument("--workers", type=int, default=1, help="Ray workers (1: in this process)")
     cmp.add_argument("--policy", default="default", help="the RL policy")
-    cmp.add_argument("--test-episodes", type=int, default=ComparisonSettings.test_episodes)
-    cmp.add_argument("--per-cell", type=int, default=10, help="missions per wind / moving-target cell")
-    cmp.add_argument("--per-line", type=int, default=20, help="missions per noise level")
+    cmp.add_argument("--test-episodes", type=int, default=None, help="missions of the test distribution")
+    cmp.add_argument("--per-cell", type=int, default=None, help="missions per wind / moving-target cell")
+    cmp.add_argument("--per-line", type=int, default=None, help="missions per noise level")
     return parser
 
 
@@ -146,10 +145,13 @@ def _results(args: argparse.Namespace, started: float) -> int:
 
 
 def _compare(args: argparse.Namespace, started: float) -> int:
+    from ds_mission.analysis.optimal_control.compare import ComparisonSettings, compare, reduced_grid
     from ds_mission.analysis.optimal_control.figures import comparison_chart
 
-    settings = ComparisonSettings(policy=args.policy, test_episodes=args.test_episodes,
-                                  grid=reduced_grid(args.per_cell, args.per_line))
+    sizes = {k: v for k, v in (("per_cell", args.per_cell), ("per_line", args.per_line)) if v is not None}
+    settings = ComparisonSettings(policy=args.policy, grid=reduced_grid(**sizes))
+    if args.test_episodes is not None:
+        settings = replace(settings, test_episodes=args.test_episodes)
     data = compare(settings, args.workers, _printer(started))
     data["command"] = _command()
     data["wall_time_s"] = time.perf_counter() - started
