@@ -471,10 +471,10 @@ def _fly_processes(stack: StackConfig, configs: dict[str, Any], progress: Callab
             nonlocal reason
             died = group.died()
             if RECORDER in died:
-                monitor.expect_recorder = False  # the flight goes on; the launcher repairs its bag
+                monitor.expect_recorder = False  # in flight: it goes on; the launcher repairs the bag
             if monitor.done:
                 return True
-            dead = {r: c for r, c in died.items() if r != RECORDER}
+            dead = {r: c for r, c in died.items() if r != RECORDER or not monitor.flying_since}
             if dead:  # before the flight: with the tail of its log (why it did not start)
                 reason = group.death_report(dead, 0 if monitor.flying_since else 3)
                 return True
