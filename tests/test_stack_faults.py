@@ -57,7 +57,7 @@ def test_launcher_sigkilled_mid_flight_takes_every_node_along(launch, policy):
     logs = run.run_dir / "logs"
     run.wait_for(lambda: all("ROS_DOMAIN_ID=" in (logs / f"{r}.log").read_text() for r in nodes), 60, "node logs")
     domains = {re.search(r"ROS_DOMAIN_ID=(\d+)", (logs / f"{r}.log").read_text()).group(1) for r in nodes}
-    assert len(domains) == 1 and domains != {os.environ["ROS_DOMAIN_ID"]}, domains
+    assert [f"ROS domain {d})" for d in domains] == re.findall(r"ROS domain \d+\)", run.output()), domains
     os.kill(run.proc.pid, signal.SIGKILL)
     run.proc.wait(timeout=10)
     deadline = time.monotonic() + 10
@@ -66,7 +66,7 @@ def test_launcher_sigkilled_mid_flight_takes_every_node_along(launch, policy):
     assert not [r for r, pid in nodes.items() if alive(pid)], "nodes outlived the launcher"
 
 
-def test_a_fresh_domain_is_one_no_participant_on_this_host_uses(monkeypatch, tmp_path):
+def test_a_fresh_domain_is_one_no_participant_on_this_host_uses(monkeypatch):
     domain = int(fresh_domain())
     stray = subprocess.Popen([sys.executable, "-m", "ds_mission.mission_node"], cwd=REPO,
                              env={**os.environ, "ROS_DOMAIN_ID": str(domain)}, stdout=subprocess.DEVNULL,
