@@ -34,17 +34,22 @@ from typing import Any, Callable
 import rclpy
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
+from rclpy.parameter import Parameter
+from rclpy.parameter_client import AsyncParameterClient
 
 from ds_mission.bag import BagError, repair_in_place
+from ds_mission.foxglove_live import LiveConfig, LiveNode
 from ds_mission.exit_codes import CANNOT_RUN, FLIGHT_FAILED, INTERRUPTED, RECORDER_DIED, SUCCESS, one_line
 from ds_mission.mission_node import MissionConfig, MissionNode, plan_mission
 from ds_mission.recorder import RecorderConfig, RecorderNode
 from ds_msgs_py.node_tools import StackNode, config_arguments, config_overrides, spin_until, subscription
 from ds_msgs_py.topics import (
     CORE_ROLES,
+    LIVE,
     MISSION,
     MISSION_STATUS_KEYS,
     MISSION_STATUS_NAME,
+    POLICY_STATUS_NAME,
     OBSERVATION,
     POLICY,
     RECORDER,
@@ -65,11 +70,14 @@ from ds_policy.policy_node import PolicyConfig, PolicyNode
 from ds_sim.sim_node import SimConfig, SimulatorNode
 
 MODULES = {SIM: "ds_sim.sim_node", OBSERVATION: "ds_policy.observation_node", POLICY: "ds_policy.policy_node",
-           MISSION: "ds_mission.mission_node", RECORDER: "ds_mission.recorder"}
+           MISSION: "ds_mission.mission_node", RECORDER: "ds_mission.recorder", LIVE: "ds_mission.foxglove_live"}
 NODE_CLASSES: dict[str, Callable[..., Node]] = {
-    SIM: SimulatorNode, OBSERVATION: ObservationNode, POLICY: PolicyNode, MISSION: MissionNode, RECORDER: RecorderNode}
+    SIM: SimulatorNode, OBSERVATION: ObservationNode, POLICY: PolicyNode, MISSION: MissionNode, RECORDER: RecorderNode,
+    LIVE: LiveNode}
 NODE_NAMES = {SIM: "simulator", OBSERVATION: "observation builder", POLICY: "policy", MISSION: "mission",
-              RECORDER: "recorder"}
+              RECORDER: "recorder", LIVE: "Foxglove live view"}
+START_ORDER = (LIVE, RECORDER, MISSION, POLICY, OBSERVATION, SIM)  # listeners first: they hear everything
+BYSTANDERS = (RECORDER, LIVE)  # their death is a fault of the run, not the end of the flight
 INTERRUPTED_REASON = "interrupted"
 FASTDDS_TOOL = Path(sys.prefix) / "tools" / "fastdds" / "fastdds.py"  # what the venv's bin/fastdds runs
 
@@ -97,10 +105,15 @@ class StackConfig:
     flight_timeout: float = 900.0  # s wall clock for the whole flight (the launcher gives up)
     threads: int = 1  # torch threads of the policy node
     domain_id: int | None = None  # ROS domain of the run; None: ROS_DOMAIN_ID, else a fresh one (run_domain_id)
+    without: tuple[str, ...] = ()  # roles of the flight that run elsewhere (hardware in the loop): not started here
+    live: bool = False  # serve the flight to Foxglove (ds_mission.foxglove_live)
+    live_port: int = 8765
+    swaps: tuple[tuple[float, str], ...] = ()  # (sim time s, policy): set the policy node's file when t >= T
 
     @property
     def roles(self) -> tuple[str, ...]:
-        return (*CORE_ROLES, RECORDER) if self.record else CORE_ROLES
+        """The nodes present, whose subscriptions every publisher waits for before the flight."""
+        return (*CORE_ROLES, *((RECORDER,) if self.record else ()), *((LIVE,) if self.live else ()))
 
     @property
     def bag_path(self) -> Path:
@@ -124,7 +137,14 @@ def node_configs(stack: StackConfig) -> dict[str, Any]:
     }
     if stack.record:
         configs[RECORDER] = RecorderConfig(out=str(stack.bag_path))
+    if stack.live:
+        configs[LIVE] = LiveConfig(port=stack.live_port)
     return configs
+
+
+def started_here(stack: StackConfig, configs: dict[str, Any]) -> list[str]:
+    """The roles this launcher starts, in start order (those ``without`` run elsewhere)."""
+    return [role for role in START_ORDER if role in configs and role not in stack.without]
 
 
 def check_out(out: Path) -> None:
@@ -150,6 +170,18 @@ def preflight(stack: StackConfig) -> dict[str, Any]:
         raise StackError("the reset options and env overrides must be JSON objects (dicts)")
     if not (math.isfinite(stack.flight_timeout) and stack.flight_timeout > 0) or stack.threads < 1:
         raise StackError(f"flight_timeout must be > 0 s and threads >= 1, got {stack.flight_timeout}, {stack.threads}")
+    unknown = sorted(set(stack.without) - set(CORE_ROLES))
+    if unknown:
+        raise StackError(f"--without takes roles of the flight {list(CORE_ROLES)}, got {unknown}")
+    if stack.without and stack.in_process:
+        raise StackError("--without runs nodes elsewhere: it needs separate processes, not --in-process")
+    for at, candidate in stack.swaps:
+        if not (math.isfinite(at) and at >= 0):
+            raise StackError(f"--swap-at times are sim seconds >= 0, got {at}")
+        try:
+            load_policy(resolve_policy_file(candidate))
+        except PolicyFileError as exc:
+            raise StackError(f"--swap-at {at:g}:{candidate}: {exc}") from None
     check_out(stack.out)
     configs = node_configs(stack)
     try:
@@ -190,6 +222,7 @@ class FlightResult:
     faults: list[str] = field(default_factory=list)  # nodes that died before the launcher stopped them, repairs
     recorder_died: bool = False
     domain_id: int | None = None  # the ROS domain the run flew in
+    swaps: list[dict[str, Any]] = field(default_factory=list)  # --swap-at: asked, answered, from which time
 
     def exit_code(self) -> int:
         """The run's exit code (:mod:`ds_mission.exit_codes`)."""
@@ -214,6 +247,9 @@ class FlightResult:
                          f"{self.sim.get('answer_ms_median')} ms, p99 {self.sim.get('answer_ms_p99')} ms")
         lines.append(f"bag           {self.bag if self.bag else '(not recorded)'}")
         lines += [f"fault         {fault}" for fault in self.faults]
+        lines += [f"policy swap   at t = {w['asked_at']:.2f} s: {w['policy']} "
+                  + (f"accepted, flies the decisions after t = {w['flies_after']:.2f} s" if w["accepted"]
+                     else f"refused ({w['reason']})") for w in self.swaps]
         if self.domain_id is not None:
             lines.append(f"ROS domain    {self.domain_id}")
         return "\n".join(lines)
@@ -244,6 +280,8 @@ class Monitor(StackNode):
         subscription(self, "/ds/mission_status", self._on_mission)
         subscription(self, "/ds/sim_status", self._on_sim)
         subscription(self, "/ds/recorder_status", self._on_recorder)
+        subscription(self, "/ds/policy_status", self._on_policy)
+        self.swapped_after: dict[str, float] = {}  # policy file -> sim time after which it flies
 
     def _on_mission(self, msg) -> None:
         self.mission = unpack_status(msg, MISSION_STATUS_NAME, MISSION_STATUS_KEYS)
@@ -256,6 +294,11 @@ class Monitor(StackNode):
         self.sim = unpack_status(msg, SIM_STATUS_NAME, SIM_STATUS_KEYS)
         if self.sim.values["phase"] != "waiting" and self.flying_since is None:
             self.flying_since = time.monotonic()
+
+    def _on_policy(self, msg) -> None:
+        status = unpack_status(msg, POLICY_STATUS_NAME, ("event", "policy"))
+        if status.values["event"] == "swapped":
+            self.swapped_after[status.values["policy"]] = float(status.values.get("answered_until", "nan"))
 
     def _on_recorder(self, msg) -> None:
         status = unpack_status(msg, RECORDER_STATUS_NAME, ("path",))
@@ -284,6 +327,46 @@ class Monitor(StackNode):
                     and int(counts.get("/ds/observation", 0)) >= int(self.sim.values["decisions"]))
         quiet_long = time.monotonic() - self.recorder_changed_at > QUIET_AFTER_REPAIR_S
         return self.recorder_quiet and (complete or quiet_long)
+
+
+class PolicySwapper:
+    """``--swap-at T:FILE``: once the mission status reports sim time >= T, set the policy node's
+    ``policy`` parameter to FILE (a real parameter client, as ``scripts/swap_policy.py``); the
+    policy node's answer and ``/ds/policy_status`` (``answered_until``) say which decisions the
+    new file flies. Times are as the launcher learns them (the mission status of every
+    ``status_period`` decisions), so a swap lands at the first decision boundary after that."""
+
+    def __init__(self, monitor: Monitor, swaps: tuple[tuple[float, str], ...]) -> None:
+        self.monitor = monitor
+        self.pending = sorted(swaps)
+        self.asked: list[tuple[dict[str, Any], Any]] = []  # (record, future)
+        self.client = AsyncParameterClient(monitor, "ds_policy") if swaps else None
+
+    def poll(self) -> bool:
+        """Ask for the swaps that are due (False: the caller goes on waiting)."""
+        status = self.monitor.mission
+        now = float(status.values["time"]) if status else -1.0
+        while self.pending and now >= self.pending[0][0] and self.client is not None:
+            at, candidate = self.pending.pop(0)
+            file = str(resolve_policy_file(candidate))
+            future = self.client.set_parameters([Parameter("policy", value=file)])
+            self.asked.append(({"at": at, "asked_at": now, "policy": candidate, "file": file}, future))
+        return False
+
+    def report(self) -> list[dict[str, Any]]:
+        """One record per swap asked for: accepted or refused (with the node's reason), and the sim
+        time after which the new file flies (from ``/ds/policy_status``)."""
+        out = []
+        for record, future in self.asked:
+            answer = future.result().results[0] if future.done() else None
+            flies_after = self.monitor.swapped_after.get(record["file"], float("nan"))
+            out.append({**record, "accepted": bool(answer and answer.successful),
+                        "reason": answer.reason if answer else "no answer from the policy node",
+                        "flies_after": flies_after})
+        for at, candidate in self.pending:
+            out.append({"at": at, "asked_at": float("nan"), "policy": candidate, "file": "", "accepted": False,
+                        "reason": "the flight ended before this time", "flies_after": float("nan")})
+        return out
 
 
 def _result(monitor: Monitor, stack: StackConfig, started: float, reason: str = "") -> FlightResult:
@@ -332,19 +415,21 @@ def _fly_in_process(stack: StackConfig, configs: dict[str, Any], progress: Calla
     nodes: list[Node] = []
     try:
         executor = SingleThreadedExecutor()
-        for role in (RECORDER, MISSION, POLICY, OBSERVATION, SIM):  # recorder first: it hears everything
-            if role in configs:
-                nodes.append(NODE_CLASSES[role](parameter_overrides=config_overrides(configs[role])))
+        for role in started_here(stack, configs):
+            nodes.append(NODE_CLASSES[role](parameter_overrides=config_overrides(configs[role])))
         monitor = Monitor(progress, stack.record)
+        swapper = PolicySwapper(monitor, stack.swaps)
         nodes.append(monitor)
         for node in nodes:
             executor.add_node(node)
         deadline = started + stack.flight_timeout
-        spin_until(executor, lambda: monitor.done or time.monotonic() > deadline)
+        spin_until(executor, lambda: swapper.poll() or monitor.done or time.monotonic() > deadline)
         timed_out = time.monotonic() > deadline  # else an interrupt (SIGINT/SIGTERM shut the context down)
         _settle(executor, monitor)
-        return _result(monitor, stack, started, reason=f"no outcome within {stack.flight_timeout:g} s wall clock"
-                       if timed_out else INTERRUPTED_REASON)
+        result = _result(monitor, stack, started, reason=f"no outcome within {stack.flight_timeout:g} s wall clock"
+                         if timed_out else INTERRUPTED_REASON)
+        result.swaps = swapper.report()
+        return result
     finally:
         for node in reversed(nodes):
             closer = getattr(node, "close", None)
@@ -389,7 +474,7 @@ class ProcessGroup:
         env = {**os.environ, "PYTHONUNBUFFERED": "1", "OMP_NUM_THREADS": os.environ.get("OMP_NUM_THREADS", "1")}
         if domain_id is not None:
             env[DOMAIN_ID] = str(domain_id)
-        for role in (RECORDER, MISSION, POLICY, OBSERVATION, SIM):
+        for role in started_here(stack, configs):
             if role in configs:
                 log = (self.log_dir / f"{role}.log").open("x")  # a run's logs are never overwritten
                 self.procs[role] = subprocess.Popen(
@@ -421,8 +506,8 @@ class ProcessGroup:
     def stop(self, roles: list[str] | None = None, grace: float = 5.0) -> None:
         """Stop ``roles`` (all but the recorder first, then the recorder, when None)."""
         if roles is None:
-            self.stop([r for r in self.procs if r != RECORDER], grace)
-            self.stop([r for r in self.procs if r == RECORDER], 2 * grace)
+            self.stop([r for r in self.procs if r not in BYSTANDERS], grace)
+            self.stop([r for r in self.procs if r in BYSTANDERS], 2 * grace)
             return
         self.died()
         self.stopping.update(roles)
@@ -463,18 +548,20 @@ def _fly_processes(stack: StackConfig, configs: dict[str, Any], progress: Callab
     rclpy.init(domain_id=domain_id)
     try:
         monitor = Monitor(progress, stack.record)
+        swapper = PolicySwapper(monitor, stack.swaps)
         executor = SingleThreadedExecutor()
         executor.add_node(monitor)
         deadline = started + stack.flight_timeout
 
         def stop_waiting() -> bool:
             nonlocal reason
+            swapper.poll()
             died = group.died()
             if RECORDER in died:
                 monitor.expect_recorder = False  # in flight: it goes on; the launcher repairs the bag
             if monitor.done:
                 return True
-            dead = {r: c for r, c in died.items() if r != RECORDER or not monitor.flying_since}
+            dead = {r: c for r, c in died.items() if r not in BYSTANDERS or not monitor.flying_since}
             if dead:  # before the flight: with the tail of its log (why it did not start)
                 reason = group.death_report(dead, 0 if monitor.flying_since else 3)
                 return True
@@ -486,6 +573,7 @@ def _fly_processes(stack: StackConfig, configs: dict[str, Any], progress: Callab
         spin_until(executor, stop_waiting)
         _settle(executor, monitor, give_up=lambda: SIM in group.died())
         result = _result(monitor, stack, started, reason)
+        result.swaps = swapper.report()
         executor.remove_node(monitor)
         monitor.destroy_node()
     finally:

@@ -52,6 +52,7 @@ LATCHED_QOS = QoSProfile(
 
 # Roles of the stack's nodes (the launcher tells each node which roles are present).
 SIM, OBSERVATION, POLICY, MISSION, RECORDER = "sim", "observation", "policy", "mission", "recorder"
+LIVE = "live"  # the Foxglove live view (ds_mission/foxglove_live.py): it subscribes to every topic
 CORE_ROLES = (SIM, OBSERVATION, POLICY, MISSION)
 ALL_ROLES = (*CORE_ROLES, RECORDER)
 
@@ -78,8 +79,10 @@ class TopicSpec:
         return self.qos.durability == DurabilityPolicy.TRANSIENT_LOCAL
 
     def required_subscribers(self, roles: tuple[str, ...] | list[str]) -> int:
-        """How many subscriptions a publisher must see matched before the flight starts."""
-        return sum(1 for r in self.subscribers if r in roles)
+        """How many subscriptions a publisher must see matched before the flight starts (the
+        live view, when present, is one more on every topic: counting it keeps a gate from
+        opening on its match before a node of the flight matched)."""
+        return sum(1 for r in self.subscribers if r in roles) + (LIVE in roles)
 
 
 def _topics(*specs: TopicSpec) -> dict[str, TopicSpec]:

@@ -10,7 +10,8 @@ log line and a failed parameter result, and the old policy keeps flying.
 
 The action stamp is the observation's. ``/ds/policy_latency`` carries the inference time and
 the observation-receipt-to-publish time of every answer; ``/ds/policy_status`` the loaded file,
-swaps and refusals. A non-finite network output is never sent: it is logged and counted, and
+swaps and refusals (``answered_until``: the sim time of the last observation answered before
+the event, so after a swap the new file flies the decisions after it). A non-finite network output is never sent: it is logged and counted, and
 the simulator treats the decision as unanswered (hold, then failsafe).
 """
 
@@ -66,6 +67,7 @@ class PolicyNode(StackNode):
         self.spec = spec_from_metadata(self.policy.metadata)
         self.action_map = ActionMap.from_metadata(self.policy.metadata)
         self.swaps = 0
+        self.answered_until = -1.0  # s sim time of the last observation answered
         self.refusals = 0
         self.nonfinite = 0
         self.last_refusal = ""
@@ -86,6 +88,7 @@ class PolicyNode(StackNode):
         except MessageError as exc:
             self.get_logger().error(f"observation refused: {exc}")
             return
+        self.answered_until = stamp_seconds(obs.stamp)  # s sim time; a swap flies the decisions after it
         t0 = time.perf_counter()
         action = self.policy(obs.values[None])[0]
         inference = time.perf_counter() - t0
@@ -132,7 +135,7 @@ class PolicyNode(StackNode):
         level = DiagnosticStatus.ERROR if event in ("swap refused", "non-finite output") else DiagnosticStatus.OK
         values = {"event": event, "policy": str(self.policy.path), "observation_set": self.policy.observation_set,
                   "swaps": self.swaps, "refusals": self.refusals, "nonfinite_outputs": self.nonfinite,
-                  "last_refusal": self.last_refusal}
+                  "last_refusal": self.last_refusal, "answered_until": f"{self.answered_until:.6f}"}
         self.status_pub.publish(
             pack_status(Status(level, POLICY_STATUS_NAME, f"{event}: {subject or self.policy.path.name}", values)))
 

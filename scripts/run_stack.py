@@ -10,7 +10,9 @@ Everything given is checked before any process starts (a one-line reason on stde
 Exits 0 when the mission succeeds, 1 on a crash or timeout, 2 when the stack cannot fly
 (refused input, a node that died, no outcome), 3 when the recorder died (the bag is repaired),
 130 on Ctrl-C, which stops every node and leaves a valid bag (ds_mission/exit_codes.py).
-Node logs go to OUT/logs/, the bag to OUT/bag/ (OUT defaults to runs/stack/<date-time>; an
+``--live`` serves the flight to Foxglove, ``--swap-at T:FILE`` swaps the policy at sim time T,
+``--without ROLE`` leaves a node to another computer (``--discovery subnet --peers HOST`` to
+leave loopback: docs/hil.md). Node logs go to OUT/logs/, the bag to OUT/bag/ (OUT defaults to runs/stack/<date-time>; an
 existing run is never overwritten). Without ROS_DOMAIN_ID the run flies in a fresh ROS domain
 (printed at the start: set ROS_DOMAIN_ID to it to reach the stack, e.g. with swap_policy.py).
 """
@@ -43,6 +45,18 @@ def json_object(text: str) -> dict[str, Any]:
     return value
 
 
+def swap_spec(text: str) -> tuple[float, str]:
+    """``--swap-at T:FILE``: (sim seconds, policy)."""
+    at, sep, policy = text.partition(":")
+    try:
+        seconds = float(at)
+    except ValueError:
+        seconds = float("nan")
+    if not sep or not policy or not seconds >= 0:
+        raise argparse.ArgumentTypeError(f"expected T:FILE with T sim seconds >= 0, got {text!r}")
+    return seconds, policy
+
+
 def parse_args(argv: list[str] | None) -> argparse.Namespace:
     p = ArgumentParser(description=__doc__)
     p.add_argument("--policy", default="default", help="policy file, shipped name or training checkpoint (.ckpt)")
@@ -66,6 +80,17 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
     t.add_argument("--answer-timeout", type=float, default=5.0, help="lockstep: s wall clock to wait for an action")
     t.add_argument("--failsafe-timeout", type=float, default=0.3, help="s sim time without action -> fallback law")
     t.add_argument("--flight-timeout", type=float, default=900.0, help="s wall clock for the whole flight")
+    v = p.add_argument_group("watching, swapping, hardware in the loop (docs/hil.md)")
+    v.add_argument("--live", action="store_true", help="serve the flight to Foxglove on ws://127.0.0.1:PORT")
+    v.add_argument("--live-port", type=int, default=8765)
+    v.add_argument("--swap-at", type=swap_spec, action="append", default=[], metavar="T:FILE",
+                   help="set the policy node's file at sim time T s (repeatable)")
+    v.add_argument("--without", action="append", default=[], choices=("sim", "observation", "policy", "mission"),
+                   help="a node that runs elsewhere: start the rest and wait for it (repeatable)")
+    v.add_argument("--wait-for", type=float, default=60.0, help="s to wait for every node (--without ones too)")
+    v.add_argument("--discovery", choices=("localhost", "subnet", "system_default", "off"),
+                   help="DDS discovery range: leaving loopback is this explicit opt-in (default localhost)")
+    v.add_argument("--peers", metavar="HOST[,HOST]", help="static DDS peers (ROS_STATIC_PEERS)")
     p.add_argument("--json", action="store_true", help="print the result as JSON after the summary")
     p.add_argument("--quiet", action="store_true", help="no progress lines")
     return p.parse_args(argv)
@@ -88,7 +113,9 @@ def stack_config(args: argparse.Namespace) -> StackConfig:
     return StackConfig(policy=args.policy, mode=args.mode, rtf=args.rtf, seed=args.seed, options=options, env=env,
                        record=not args.no_record, out=out, in_process=args.in_process,
                        answer_timeout=args.answer_timeout, failsafe_timeout=args.failsafe_timeout,
-                       flight_timeout=args.flight_timeout, domain_id=run_domain_id()[0])
+                       flight_timeout=args.flight_timeout, domain_id=run_domain_id()[0],
+                       start_timeout=args.wait_for, without=tuple(args.without), live=args.live,
+                       live_port=args.live_port, swaps=tuple(args.swap_at))
 
 
 class Progress:
@@ -122,6 +149,11 @@ def main(argv: list[str] | None = None) -> int:
           f"{'one process' if stack.in_process else 'separate processes'}, "
           f"{'recording to ' + str(stack.bag_path) if stack.record else 'not recording'}, "
           f"ROS domain {stack.domain_id})", flush=True)
+    if stack.live:
+        print(f"Foxglove live view: ws://127.0.0.1:{stack.live_port} (layout docs/foxglove/layout.json)", flush=True)
+    for role in stack.without:
+        print(f"waiting up to {stack.start_timeout:g} s for the {role} node to join ROS domain {stack.domain_id} "
+              f"(e.g. ROS_DOMAIN_ID={stack.domain_id} ds-{role}-node ...; docs/hil.md)", flush=True)
     try:
         result = fly(stack, None if args.quiet else Progress(), configs)
     except StackError as exc:

@@ -161,3 +161,25 @@ def test_replay_into_a_recorder_gives_the_same_messages(process_flight, tmp_path
     original = [(r.topic, r.data) for r in read_bag(bag, topics)]
     again = [(r.topic, r.data) for r in read_bag(tmp_path / "again")]
     assert sorted(again) == sorted(original)
+
+
+def test_a_node_started_elsewhere_joins_and_the_flight_is_the_same(stand_in, tmp_path):
+    """``--without policy`` plus a ``ds-policy-node`` started separately (another process, the
+    same ROS domain: what a flight computer would run) flies the env's flight bit for bit; a
+    ``--swap-at`` to the same file is accepted and reported with the time it takes effect."""
+    domain = fresh_domain()
+    env = {**os.environ, "ROS_DOMAIN_ID": domain}
+    remote = subprocess.Popen([sys.executable, "-m", "ds_policy.policy_node", "--policy", str(stand_in)],
+                              stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, env=env)
+    try:
+        proc = run_script(["scripts/run_stack.py", "--quiet", "--json", "--policy", stand_in, *MISSION, "--out",
+                           tmp_path / "run", "--without", "policy", "--swap-at", f"2.0:{stand_in}"], 200, domain=domain)
+        result = json.loads(proc.stdout.strip().splitlines()[-1])
+        assert "waiting up to" in proc.stdout and f"ROS domain {domain}" in proc.stdout
+    finally:
+        remote.send_signal(signal.SIGINT)
+        remote.wait(timeout=30)
+    assert result["exit_codes"].get("policy") is None  # never started here
+    assert_same_flight(tmp_path / "run" / "bag", env_flight(stand_in, 3, {"state": {"z": 30.0}}))
+    (swap,) = result["swaps"]
+    assert swap["accepted"] and swap["asked_at"] >= 2.0 and swap["flies_after"] >= swap["asked_at"] - 1.0

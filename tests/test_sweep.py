@@ -42,3 +42,10 @@ def test_studies_and_bad_study_files(tmp_path, capsys):
     assert main(["--study", str(bad), "--budget-minutes", "1", "--out", str(tmp_path)]) == 2
     assert "needs a 'name'" in capsys.readouterr().err
     assert main(["--study", "nope", "--budget-minutes", "1", "--out", str(tmp_path)]) == 2
+
+
+def test_local_ray_stays_on_loopback():
+    from ds_mission.analysis.parallel import _start_ray
+
+    ray = _start_ray(2)
+    assert ray.get_runtime_context().gcs_address.startswith("127.0.0.1:")

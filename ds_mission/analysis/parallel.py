@@ -143,6 +143,11 @@ def _start_ray(workers: int, address: str | None = None) -> Any:
     """Ray, reused if running: with ``address``, the existing cluster there (joined as it is);
     without, a local instance of ``workers`` CPUs on the loopback address, no dashboard. Tasks
     run with one OpenMP/MKL thread."""
+    if address is None:
+        # Ray resolves 127.0.0.1 to the host's outward address unless it runs as a single-machine
+        # instance (its Windows/macOS default): keep every Ray socket on loopback. Read when
+        # ray is imported, hence before the import.
+        os.environ.setdefault("RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER", "0")
     import ray
 
     if not ray.is_initialized():
