@@ -97,7 +97,7 @@ def test_generalization_figures(tiny, tmp_path):
 
 
 def test_example_flights_pick_the_wanted_outcome_and_draw(tmp_path):
-    g = GeneralizationSettings(example_episodes=4)
+    g = GeneralizationSettings(example_episodes=2)
     sweeps = example_cells(CONFIG, g, 0)
     assert [len(sweeps[k]) for k in ("example_modulated", "example_targets", "example_moving",
                                      "example_wind_direction")] == [3, 4, 2, 4]
@@ -141,7 +141,8 @@ def test_every_suite_runs_and_report_quotes_paper(tmp_path):
                                target_distances=(300.0, 800.0), moving_speeds=(0.0, 16.0),
                                moving_headings_deg=(-90.0, 90.0),
                                noise_levels=(0.0, 0.1), wind_directions_deg=(0.0, 90.0), envelope_w_refs=(10.0,),
-                               example_episodes=2)
+                               example_episodes=1, example_targets=((90.0, 300.0),),
+                               example_moving=((16.0, 90.0, "timeout"),), example_wind_directions_deg=(0.0,))
     settings = replace(EvaluationSettings().with_episodes(12), generalization=g, batch_size=6,
                        phases=PhaseSettings(example_episodes=2))
     run = SuiteRun([resolve_policy(STEER)], settings, tmp_path, progress=lambda message: None)

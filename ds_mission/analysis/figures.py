@@ -213,10 +213,11 @@ def _track(ax: plt.Axes, example: dict[str, Any], background: tuple[np.ndarray, 
 
 
 def tracks_figure(examples: dict[str, dict[str, Any] | None], path: str | Path) -> Path:
-    """One ground track per example flight (panel title: its key and outcome), as :func:`_track`,
-    at most three panels a row."""
-    cols = min(3, max(1, len(examples)))
-    rows = -(-max(1, len(examples)) // cols)
+    """One ground track per example flight (panel title: its key and outcome), as :func:`_track`:
+    up to three in a row, more in two rows."""
+    count = max(1, len(examples))
+    cols = count if count <= 3 else -(-count // 2)
+    rows = -(-count // cols)
     fig, axes = plt.subplots(rows, cols, figsize=(5.2 * cols, 4.6 * rows), squeeze=False, layout="constrained")
     for ax in axes.flat[len(examples):]:
         ax.axis("off")

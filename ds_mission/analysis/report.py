@@ -132,7 +132,8 @@ def _phases(n: dict[str, Any]) -> list[str]:
             f"{n['successful_flights']} successful flights of {n['episodes']} episodes. A flight without a t* "
             "has no TG phase to test, so the first SiR counts it as not significant and the second leaves it out.",
             "", f"Scenarios: {PAPER['scenarios']}; `phases_scenarios.png` draws the first successful flight with a t* "
-            "of each (ground track coloured by altitude, kinematics, angles, controls).", ""] + _table(rows) + \
+            "of each (the first successful one where none has a t*; its title says so): ground track coloured by "
+            "altitude, kinematics, angles, controls.", ""] + _table(rows) + \
         _figures(n["figures"])
 
 
