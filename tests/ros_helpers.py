@@ -272,6 +272,18 @@ class Launcher:
                 pass
 
 
+def stop_process(proc: subprocess.Popen | None, grace: float = 10.0) -> None:
+    """SIGTERM ``proc`` (a node: it shuts down cleanly), SIGKILL it after ``grace`` s."""
+    if proc is None:
+        return
+    proc.terminate()
+    try:
+        proc.wait(timeout=grace)
+    except subprocess.TimeoutExpired:
+        proc.kill()
+        proc.wait(timeout=grace)
+
+
 def alive(pid: int) -> bool:
     """Whether process ``pid`` runs (neither gone nor a zombie)."""
     try:

@@ -11,6 +11,7 @@ from pathlib import Path
 import pytest
 
 from ds_policy.stand_in import export_stand_in
+from ros_helpers import stop_process
 
 REPO = Path(__file__).resolve().parents[1]
 SCRIPT = REPO / "scripts" / "swap_policy.py"
@@ -29,12 +30,7 @@ def policy_node(tmp_path):
     try:
         yield proc
     finally:
-        proc.terminate()
-        try:
-            proc.wait(timeout=10)
-        except subprocess.TimeoutExpired:
-            proc.kill()
-            proc.wait(timeout=10)
+        stop_process(proc)
 
 
 def test_swap_accepted_and_refused_with_the_nodes_reason(policy_node, tmp_path):

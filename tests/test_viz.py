@@ -73,6 +73,7 @@ def test_live_view_serves_the_stack_over_websocket(tmp_path):
     from websockets.sync.client import connect
 
     from ds_msgs_py.topics import TOPICS
+    from ros_helpers import stop_process
 
     with socket.socket() as s:
         s.bind(("127.0.0.1", 0))
@@ -115,12 +116,7 @@ def test_live_view_serves_the_stack_over_websocket(tmp_path):
             assert seen == set(wanted.values())
     finally:
         for proc in (mission, live):
-            if proc is not None:
-                proc.terminate()
-                try:
-                    proc.wait(timeout=10)
-                except subprocess.TimeoutExpired:
-                    proc.kill()
+            stop_process(proc)
 
 
 def test_foxglove_layout_shows_only_topics_the_stack_has():
