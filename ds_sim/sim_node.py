@@ -9,8 +9,8 @@ Timing modes:
 
 - ``lockstep`` (default): decision k is flown as soon as the action answering it (stamp = the
   decision's time) arrives, so a flight is deterministic and equals the env's flight for the same
-  seed and policy. If no answer comes within ``answer_timeout`` wall-clock seconds, the flight
-  ends with that reason instead of hanging.
+  seed and policy. If no answer comes within ``answer_timeout`` wall-clock seconds
+  (``start_timeout`` for the first decision), the flight ends with that reason instead of hanging.
 - ``realtime``: one physics step per wall-clock tick of t_sim / ``rtf``, the clock started by the
   answer to the reset state. The action answering decision k must arrive before the decision's
   first step; a late one counts as a deadline miss and the held command flies on (the late
@@ -149,9 +149,15 @@ class SimulatorNode(StackNode):
                 what = "no mission on /ds/mission" if self.batch is None else \
                     "unmatched: " + ", ".join(self.gate.missing() or ["/ds/action has no publisher"])
                 self._abort(f"could not start within {self.cfg.start_timeout:g} s ({what})")
-        elif self.phase == FLYING and self._waiting_for_answer() and now - self._asked_at > self.cfg.answer_timeout:
+        elif self.phase == FLYING and self._waiting_for_answer() and now - self._asked_at > self._answer_limit():
             self._abort(f"policy silent: no valid action for decision {self.decisions} "
                         f"(t = {self.batch.episodes.time[0]:.3f} s) within {self.cfg.answer_timeout:g} s wall clock")
+
+    def _answer_limit(self) -> float:
+        """s wall clock to wait for the current decision's action: ``answer_timeout``, but
+        ``start_timeout`` for the first decision (its answer includes the last matching and the
+        policy's first, slowest inference: on a loaded machine seconds)."""
+        return self.cfg.answer_timeout if self.decisions > 0 else max(self.cfg.answer_timeout, self.cfg.start_timeout)
 
     def _policy_matched(self) -> bool:
         return POLICY not in self.cfg.roles or self.action_sub.get_publisher_count() > 0
