@@ -14,7 +14,8 @@ Resumable: a trial with a ``result.json`` of status ``ok`` is skipped; one with 
 but no result continues from it (``--resume``); a failed trial is tried again. A trial that
 raises is reported as ``failed`` with its error, never dropped. Without ``--address`` Ray starts
 locally with ``--workers`` CPUs on the loopback address; with one, the sweep joins that cluster
-unchanged. ``FILE`` is a JSON or YAML list of ``{"name": ..., "overrides": [...], "profile": ...}``
+unchanged. Progress: a line per finished trial, and a tqdm bar over the trials when stderr is a
+terminal. ``FILE`` is a JSON or YAML list of ``{"name": ..., "overrides": [...], "profile": ...}``
 (profile optional), a user's own study with no code. ``ablation_report`` turns the results into
 ``ablations.json``, ``report.md`` and training-curve figures.
 """
@@ -32,6 +33,7 @@ from typing import Any
 
 import numpy as np
 import yaml
+from tqdm import tqdm
 
 from ds_mission.analysis.evaluation import evaluation_config, resolve_policy
 from ds_mission.analysis.parallel import _start_ray
@@ -146,14 +148,18 @@ def run_sweep(trials: list[Trial], workers: int, address: str | None, progress: 
         remote = ray.remote(num_cpus=1)(run_trial)
         pending = {remote.remote(trials[i]): i for i in todo}
         started = time.perf_counter()
+        bar = tqdm(total=len(todo), desc="trials", unit="trial", file=sys.stderr, disable=not sys.stderr.isatty())
         while pending:
             ready, _ = ray.wait(list(pending), num_returns=1)
             i = pending.pop(ready[0])
             results[i] = ray.get(ready[0])
             r = results[i]
             shown = f"test SR {r['test_sr']:.3f}" if r["status"] == "ok" else f"failed: {r['error']}"
-            progress(f"[{len(trials) - len(pending)}/{len(trials)}] {r['study']} {r['config']} seed {r['seed']}: "
-                     f"{shown} [{time.perf_counter() - started:.0f} s]")
+            bar.update(1)
+            with bar.external_write_mode():
+                progress(f"[{len(trials) - len(pending)}/{len(trials)}] {r['study']} {r['config']} seed {r['seed']}: "
+                         f"{shown} [{time.perf_counter() - started:.0f} s]")
+        bar.close()
     return results  # type: ignore[return-value]
 
 
