@@ -119,7 +119,7 @@ def comparison_chart(comparison: dict[str, Any], path: Path) -> Path:
     ax.set_yticks(y, [f"{suite}: {r['label']}" for suite, r in rows], fontsize=7)
     ax.set_xlim(-0.02, 1.02)
     ax.set_xlabel("success rate (Wilson 95 % interval)")
-    ax.legend(fontsize=7, loc="lower left")
+    ax.legend(fontsize=7, loc="lower center", bbox_to_anchor=(0.5, 1.0), ncol=2)
     fig.tight_layout()
     fig.savefig(path, dpi=120)
     plt.close(fig)
