@@ -1,6 +1,6 @@
 """soaring-autopilot: learned dynamic soaring, from the physics to a ROS 2 autopilot stack."""
 
-from setuptools import setup
+from setuptools import find_packages, setup
 
 PACKAGES = ["ds_sim", "ds_policy", "ds_mission", "ds_msgs_py"]
 
@@ -10,7 +10,7 @@ setup(
     description="Learning step-level dynamic soaring in shear flow: simulator, RL, evaluation, ROS 2 stack",
     license="Apache-2.0",
     python_requires=">=3.10",
-    packages=PACKAGES,
+    packages=find_packages(include=[f"{p}*" for p in PACKAGES]),  # subpackages too (ds_mission.analysis...)
     package_data={"ds_policy": ["policies/*.pt", "policies/*.json", "policies/*.md", "policies/*_report/*"]},
     data_files=[
         *[("share/ament_index/resource_index/packages", [f"resource/{p}"]) for p in PACKAGES],
