@@ -16,8 +16,8 @@ instead of being recomputed (the carried values start each decision from numpy's
 
 Episode end mirrors :func:`ds_sim.outcomes.classify_end` (tests/test_kernel.py checks that they
 agree): after every step, success within the target radius, else crash below z_min, at or
-below u_min, beyond theta_limit or with a non-finite state, with the reason of the first that
-holds of non-finite, altitude, airspeed, steep. An episode that ended, or whose ``code`` was
+below u_min or beyond theta_limit (NaN fails each comparison), with the reason of the first that
+holds of non-finite state, altitude, airspeed, steep. An episode that ended, or whose ``code`` was
 already non-zero, stays where it is.
 """
 
@@ -121,13 +121,12 @@ def advance_logistic(
             dy = target0[1, i] + target_velocity[1, i] * time[i] - state[4, i]
             u, theta, z = state[0, i], state[1, i], state[5, i]
             low, slow, steep = not z >= z_min, not u > u_min, not abs(theta) < theta_limit
-            nonfinite = False
-            for row in range(6):
-                nonfinite = nonfinite or not np.isfinite(state[row, i])
             if dx * dx + dy * dy <= radius2:
                 code[i] = SUCCESS
-            elif low or slow or steep or nonfinite:
+            elif low or slow or steep:
                 code[i] = CRASH
+                total = u + theta + z + state[2, i] + state[3, i] + state[4, i]
+                nonfinite = not total - total == 0.0  # NaN or +-inf anywhere (finite values never overflow here)
                 reason[i] = NONFINITE if nonfinite else (ALTITUDE if low else (AIRSPEED if slow else STEEP))
             if code[i] != RUNNING:
                 count = _freeze(i, state, trig, frozen, saved, count)

@@ -3,9 +3,10 @@ one rule that classifies an episode's end from its state (used by the batch and 
 judge; the compiled kernel of :mod:`ds_sim.kernel` mirrors it, tests/test_kernel.py checks that).
 
 Checked after every physics step: **success** when the bird is within the target radius
-(horizontal distance), else **crash** when z < z_min, u <= u_min, |theta| >= theta_limit or the
-state is not finite (NaN fails every comparison, so it also counts as low, slow and steep); the
-reason is the first of non-finite state, altitude, airspeed, flight-path angle that holds.
+(horizontal distance), else **crash** when z < z_min, u <= u_min or |theta| >= theta_limit (NaN
+fails every comparison, so a non-finite u, theta or z is a crash; psi, x and y cannot turn
+non-finite while those stay finite); the reason is the first of non-finite state, altitude,
+airspeed, flight-path angle that holds.
 **Timeout** is the batch's: N decisions without either.
 """
 
@@ -43,8 +44,8 @@ def classify_end(
     success: np.ndarray, low: np.ndarray, slow: np.ndarray, steep: np.ndarray, nonfinite: np.ndarray
 ) -> tuple[np.ndarray, np.ndarray]:
     """(outcome code, crash reason code) int8 arrays from the masks of :func:`end_conditions`:
-    success before crash; reason non-finite, else altitude, else airspeed, else steep."""
-    crash = ~success & (low | slow | steep | nonfinite)
+    success before crash; a crash's reason is non-finite, else altitude, else airspeed, else steep."""
+    crash = ~success & (low | slow | steep)
     code = np.where(success, SUCCESS, np.where(crash, CRASH, RUNNING)).astype(np.int8)
     reason = np.select([~crash, nonfinite, low, slow], [NO_REASON, NONFINITE, ALTITUDE, AIRSPEED], STEEP)
     return code, reason.astype(np.int8)

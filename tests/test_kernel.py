@@ -87,6 +87,7 @@ def test_kernel_classifies_an_end_as_classify_end_does():
                       rng.uniform(-60, 60, n), rng.uniform(-60, 60, n), rng.uniform(-0.5, 3.0, n)])
     state[rng.integers(0, 6, 200), rng.integers(0, n, 200)] = np.nan
     state[5, :50] = np.inf
+    state[3, 50:60] = np.nan  # a non-finite x alone: not a crash for either (unreachable in flight)
     target = np.zeros((2, n))
     code, reason = np.zeros(n, np.int8), np.zeros(n, np.int8)
     trig = np.stack([np.cos(state[1]), np.sin(state[1]), np.cos(state[2]), np.sin(state[2])])
