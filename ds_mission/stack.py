@@ -475,13 +475,12 @@ class ProcessGroup:
         if domain_id is not None:
             env[DOMAIN_ID] = str(domain_id)
         for role in started_here(stack, configs):
-            if role in configs:
-                log = (self.log_dir / f"{role}.log").open("x")  # a run's logs are never overwritten
-                self.procs[role] = subprocess.Popen(
-                    [sys.executable, "-m", MODULES[role], *config_arguments(configs[role])],
-                    stdout=log, stderr=subprocess.STDOUT, env=env, start_new_session=True,
-                    preexec_fn=_die_with(os.getpid()))
-                log.close()
+            log = (self.log_dir / f"{role}.log").open("x")  # a run's logs are never overwritten
+            self.procs[role] = subprocess.Popen(
+                [sys.executable, "-m", MODULES[role], *config_arguments(configs[role])],
+                stdout=log, stderr=subprocess.STDOUT, env=env, start_new_session=True,
+                preexec_fn=_die_with(os.getpid()))
+            log.close()
 
     def died(self) -> dict[str, int]:
         """Nodes that exited before the launcher began to stop them, with their exit codes."""

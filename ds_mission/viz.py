@@ -25,7 +25,6 @@ from visualization_msgs.msg import Marker, MarkerArray
 
 from ds_mission.judge import MissionJudge
 from ds_msgs_py.topics import WORLD_FRAME, Mission, StateSample, euler_to_quaternion, pack_vector, to_stamp
-from ds_sim.config import EnvConfig
 from ds_sim.dynamics import kinetic_energy, potential_energy
 
 SHEAR_BAND = 2.0  # the slab spans z0 +- SHEAR_BAND delta
@@ -47,7 +46,7 @@ def path_pose(sample: StateSample) -> PoseStamped:
 
 def mission_markers(mission: Mission, judge: MissionJudge, seconds: float) -> MarkerArray:
     """Target (cylinder of the success radius), shear slab and wind arrow at time ``seconds``."""
-    config = EnvConfig.from_dict(mission.config)
+    config = judge.config
     wind = judge.batch.episodes.wind_params
     w_ref, delta, z0, psi_w = (float(v[0]) for v in (wind.w_ref, wind.delta, wind.z0, wind.psi_w))
     tx, ty = mission.target_at(seconds)

@@ -208,7 +208,7 @@ def test_env_config(settings: EnvSettings) -> EnvConfig:
 
 
 def _weights(settings: EnvSettings) -> RewardWeights:
-    return replace(RewardWeights(), xi_edot=settings.xi_edot, xi_v=settings.xi_v)
+    return RewardWeights(xi_edot=settings.xi_edot, xi_v=settings.xi_v)
 
 
 def _coerce(template: Any, text: str) -> Any:

@@ -301,10 +301,11 @@ class SoaringBatch:
             ep.time = np.add(ep.time, g.t_sim, out=ep.time.copy(), where=running)
             ep.state = new_state
             self._refresh_wind()
-            code, reason = classify_end(*self.end_conditions())
-        hit = running & (code != RUNNING)
-        self._code[hit] = code[hit]
-        self._reason[hit] = reason[hit]
+            success, low, slow, steep, nonfinite = self.end_conditions()
+        hit = running & (success | low | slow | steep)
+        if hit.any():
+            self._code[hit], self._reason[hit] = classify_end(success[hit], low[hit], slow[hit], steep[hit],
+                                                              nonfinite[hit])
 
     def end_conditions(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """The masks of :func:`ds_sim.outcomes.end_conditions` for the current state."""

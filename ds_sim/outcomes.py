@@ -30,13 +30,18 @@ def end_conditions(
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """Masks (success, below z_min, airspeed <= u_min, |theta| >= theta_limit, non-finite) of
     states (6, B) [u, theta, psi, x, y, z] with targets at (target_x, target_y) m, squared
-    success radius ``radius2`` m^2, limits in m, m/s and rad."""
+    success radius ``radius2`` m^2, limits in m, m/s and rad. Non-finite is only looked at where
+    it can matter, in states that are low, slow or steep (it names a crash's reason); elsewhere
+    it is False."""
     dx, dy = target_x - state[3], target_y - state[4]
     success = dx * dx + dy * dy <= radius2
     low = ~(state[5] >= z_min)
     slow = ~(state[0] > u_min)
     steep = ~(np.abs(state[1]) < theta_limit)
-    nonfinite = ~np.isfinite(state).all(axis=0)
+    candidates = low | slow | steep
+    nonfinite = np.zeros(candidates.shape, dtype=bool)
+    if candidates.any():
+        nonfinite[candidates] = ~np.isfinite(state[:, candidates]).all(axis=0)
     return success, low, slow, steep, nonfinite
 
 
