@@ -1,10 +1,12 @@
 #!/usr/bin/env python3
 """Speed of the ROS 2 stack: lockstep real-time factor (separate processes and one process,
 with and without recording), policy inference latency at batch 1, observation-to-action
-latency through DDS (across processes and in one process), deadline misses in realtime mode.
+latency through DDS (across processes and in one process), deadline misses in realtime mode
+(5 flights of 2000 decisions at RTF 1, optionally with CPU-spinning processes beside them).
 
     OMP_NUM_THREADS=1 python benchmarks/stack.py                 # full run (~4 min)
     OMP_NUM_THREADS=1 python benchmarks/stack.py --quick         # smaller samples (~40 s)
+    OMP_NUM_THREADS=1 python benchmarks/stack.py --realtime-only --busy-loops 2   # 5 x 2000 decisions, loaded
     python benchmarks/stack.py --policy runs/e1/best.pt --json out/stack_bench.json
 
 Without --policy it flies the shipped policy if there is one, else the PPO trainer's policy
@@ -26,12 +28,12 @@ from pathlib import Path
 import ds_msgs_py  # noqa: F401  (loopback discovery before rclpy loads)
 import numpy as np
 import rclpy
-from rclpy.executors import SingleThreadedExecutor
+
 
 from ds_mission.replay import ObservationFeeder
 from ds_mission.stack import StackConfig, fly
 from ds_policy.stand_in import export_untrained
-from ds_msgs_py.node_tools import config_arguments, config_overrides, spin_until
+from ds_msgs_py.node_tools import config_arguments, config_overrides, make_executor, spin_until
 from ds_msgs_py.topics import SIM, Observation, pack_observation, to_stamp
 from ds_policy.policy_file import POLICY_DIR, load_policy
 from ds_policy.policy_node import PolicyConfig, PolicyNode
@@ -61,14 +63,31 @@ def lockstep(policy: str, decisions: int, out: Path, in_process: bool, record: b
     return {**runs[len(runs) // 2], "rtf_best": runs[-1]["rtf"], "rtf_all": [run["rtf"] for run in runs]}
 
 
-def realtime(policy: str, decisions: int, out: Path, rtf: float) -> dict:
-    cfg = StackConfig(policy=policy, mode="realtime", rtf=rtf, seed=3, options=MISSION, record=False,
-                      env={"max_decisions": decisions}, out=out / "realtime")
-    r = fly(cfg)
-    return {"rtf_set": rtf, "rtf_achieved": r.rtf, "decisions": r.decisions,
-            "deadline_misses": int(r.sim["deadline_misses"]),
-            "failsafe_engagements": int(r.sim["failsafe_engagements"]),
-            "answer_median_ms": float(r.sim["answer_ms_median"]), "answer_p99_ms": float(r.sim["answer_ms_p99"])}
+def realtime(policy: str, decisions: int, out: Path, rtf: float, runs: int, in_process: bool) -> dict:
+    """``runs`` realtime flights of ``decisions`` decisions: deadline misses of each and in all."""
+    flights = []
+    for i in range(runs):
+        cfg = StackConfig(policy=policy, mode="realtime", rtf=rtf, seed=3, options=MISSION, record=False,
+                          in_process=in_process, env={"max_decisions": decisions},
+                          out=out / f"realtime_{'in' if in_process else 'proc'}_{i}")
+        r = fly(cfg)
+        flights.append({"decisions": r.decisions, "deadline_misses": int(r.sim["deadline_misses"]),
+                        "failsafe_engagements": int(r.sim["failsafe_engagements"]), "rtf_achieved": r.rtf,
+                        "answer_median_ms": float(r.sim["answer_ms_median"]),
+                        "answer_p99_ms": float(r.sim["answer_ms_p99"])})
+        print(f"  realtime flight {i + 1}/{runs}: {flights[-1]['deadline_misses']} misses of "
+              f"{r.decisions} decisions (state -> action median {flights[-1]['answer_median_ms']:.2f} ms, "
+              f"p99 {flights[-1]['answer_p99_ms']:.2f} ms)", flush=True)
+    decided = sum(f["decisions"] for f in flights)
+    missed = sum(f["deadline_misses"] for f in flights)
+    return {"rtf_set": rtf, "flights": flights, "decisions": decided, "deadline_misses": missed,
+            "miss_rate": missed / max(decided, 1), "worst_flight_miss_rate":
+            max(f["deadline_misses"] / max(f["decisions"], 1) for f in flights)}
+
+
+def busy_loops(n: int) -> list[subprocess.Popen]:
+    """``n`` processes that spin a CPU each (the 'loaded machine' of the realtime figures)."""
+    return [subprocess.Popen([sys.executable, "-c", "while True: pass"]) for _ in range(n)]
 
 
 def observations(policy_path: str, n: int) -> list:
@@ -106,7 +125,7 @@ def obs_to_action(policy_path: str, n: int, separate: bool) -> dict:
     proc = None
     rclpy.init()
     try:
-        executor = SingleThreadedExecutor()
+        executor = make_executor()
         nodes = []
         if separate:
             proc = subprocess.Popen([sys.executable, "-m", "ds_policy.policy_node", *config_arguments(config)],
@@ -136,14 +155,18 @@ def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--policy", help="policy file (default: shipped, else a stand-in actor)")
     p.add_argument("--decisions", type=int, default=1000, help="decisions per lockstep flight")
-    p.add_argument("--realtime-decisions", type=int, default=300, help="decisions of the RTF-1 flight (x 59 ms)")
+    p.add_argument("--realtime-decisions", type=int, default=2000, help="decisions per RTF-1 flight (x 59 ms)")
+    p.add_argument("--realtime-runs", type=int, default=5, help="RTF-1 flights")
+    p.add_argument("--realtime-in-process", action="store_true", help="also fly the RTF-1 flights in one process")
+    p.add_argument("--realtime-only", action="store_true", help="skip the lockstep and latency figures")
+    p.add_argument("--busy-loops", type=int, default=0, help="CPU-spinning processes during the realtime flights")
     p.add_argument("--samples", type=int, default=2000, help="latency samples")
     p.add_argument("--repeat", type=int, default=3, help="lockstep flights per configuration (median reported)")
-    p.add_argument("--quick", action="store_true", help="300 decisions, 100 realtime decisions, 500 samples, 1 repeat")
+    p.add_argument("--quick", action="store_true", help="300 decisions, 1 realtime flight of 100 decisions, 500 samples, 1 repeat")
     p.add_argument("--json", type=Path, help="also write the figures here")
     args = p.parse_args(argv)
     if args.quick:
-        args.decisions, args.realtime_decisions, args.samples, args.repeat = 300, 100, 500, 1
+        args.decisions, args.realtime_decisions, args.realtime_runs, args.samples, args.repeat = 300, 100, 1, 500, 1
     out = Path(tempfile.mkdtemp(prefix="ds_stack_bench_"))
     if args.policy:
         policy = args.policy
@@ -153,25 +176,37 @@ def main(argv: list[str] | None = None) -> int:
         policy = str(export_untrained(out / "untrained_ppo.pt"))
     print(f"policy {policy}; flights of {args.decisions} decisions; runs in {out}", flush=True)
     figures: dict = {"policy": policy, "command": " ".join(["benchmarks/stack.py", *(argv or sys.argv[1:])])}
-    figures["inference_batch1"] = inference(policy, args.samples * 5)
-    print(f"inference, batch 1:            median {figures['inference_batch1']['median_ms'] * 1e3:7.1f} us, "
-          f"p99 {figures['inference_batch1']['p99_ms'] * 1e3:7.1f} us", flush=True)
-    for key, separate in (("obs_to_action_processes", True), ("obs_to_action_one_process", False)):
-        figures[key] = obs_to_action(policy, args.samples, separate)
-        print(f"observation -> action ({'2 processes' if separate else '1 process  '}): median "
-              f"{figures[key]['median_ms']:6.3f} ms, p99 {figures[key]['p99_ms']:6.3f} ms", flush=True)
-    for in_process in (False, True):
-        for record in (False, True):
-            key = f"lockstep_{'one_process' if in_process else 'processes'}{'_recording' if record else ''}"
-            figures[key] = f = lockstep(policy, args.decisions, out, in_process, record, args.repeat)
-            where = "one process " if in_process else "5 processes"
-            print(f"lockstep, {where}{', recording' if record else '           '}: "
-                  f"RTF {f['rtf']:5.1f}x median, {f['rtf_best']:5.1f}x best of {args.repeat}  (state -> action "
-                  f"median {f['answer_median_ms']:.2f} ms, p99 {f['answer_p99_ms']:.2f} ms)", flush=True)
-    figures["realtime_rtf1"] = rt = realtime(policy, args.realtime_decisions, out, 1.0)
-    print(f"realtime at RTF 1, {rt['decisions']} decisions: {rt['deadline_misses']} deadline misses, "
-          f"{rt['failsafe_engagements']} failsafe engagements (state -> action median {rt['answer_median_ms']:.2f} ms,"
-          f" p99 {rt['answer_p99_ms']:.2f} ms)", flush=True)
+    if not args.realtime_only:
+        figures["inference_batch1"] = inference(policy, args.samples * 5)
+        print(f"inference, batch 1:            median {figures['inference_batch1']['median_ms'] * 1e3:7.1f} us, "
+              f"p99 {figures['inference_batch1']['p99_ms'] * 1e3:7.1f} us", flush=True)
+        for key, separate in (("obs_to_action_processes", True), ("obs_to_action_one_process", False)):
+            figures[key] = obs_to_action(policy, args.samples, separate)
+            print(f"observation -> action ({'2 processes' if separate else '1 process  '}): median "
+                  f"{figures[key]['median_ms']:6.3f} ms, p99 {figures[key]['p99_ms']:6.3f} ms", flush=True)
+        for in_process in (False, True):
+            for record in (False, True):
+                key = f"lockstep_{'one_process' if in_process else 'processes'}{'_recording' if record else ''}"
+                figures[key] = f = lockstep(policy, args.decisions, out, in_process, record, args.repeat)
+                where = "one process " if in_process else "5 processes"
+                print(f"lockstep, {where}{', recording' if record else '           '}: "
+                      f"RTF {f['rtf']:5.1f}x median, {f['rtf_best']:5.1f}x best of {args.repeat}  (state -> action "
+                      f"median {f['answer_median_ms']:.2f} ms, p99 {f['answer_p99_ms']:.2f} ms)", flush=True)
+    loops = busy_loops(args.busy_loops)
+    try:
+        for in_process in (False, True) if args.realtime_in_process else (False,):
+            key = f"realtime_rtf1{'_one_process' if in_process else ''}"
+            where = "one process" if in_process else "5 processes"
+            print(f"realtime at RTF 1, {where}, {args.busy_loops} busy loops: {args.realtime_runs} flights of "
+                  f"{args.realtime_decisions} decisions", flush=True)
+            figures[key] = rt = realtime(policy, args.realtime_decisions, out, 1.0, args.realtime_runs, in_process)
+            print(f"realtime at RTF 1, {where}, {args.busy_loops} busy loops: {rt['deadline_misses']} deadline "
+                  f"misses of {rt['decisions']} decisions ({100 * rt['miss_rate']:.2f} %, worst flight "
+                  f"{100 * rt['worst_flight_miss_rate']:.2f} %)", flush=True)
+    finally:
+        for loop in loops:
+            loop.kill()
+    figures["busy_loops"] = args.busy_loops
     if args.json:
         args.json.parent.mkdir(parents=True, exist_ok=True)
         args.json.write_text(json.dumps(figures, indent=1))

@@ -1,5 +1,5 @@
 """Launch the autopilot stack (no ``launch`` package exists here): as separate processes or
-all nodes in one process on one SingleThreadedExecutor, watch the mission, stop it cleanly.
+all nodes in one process on one executor, watch the mission, stop it cleanly.
 
 :func:`fly` is what ``scripts/run_stack.py``, the tests and the benchmark call. Every node is
 configured through its typed config (:func:`node_configs`); child processes inherit the
@@ -32,7 +32,7 @@ from pathlib import Path
 from typing import Any, Callable
 
 import rclpy
-from rclpy.executors import SingleThreadedExecutor
+from rclpy.executors import Executor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.parameter_client import AsyncParameterClient
@@ -42,7 +42,7 @@ from ds_mission.foxglove_live import LiveConfig, LiveNode
 from ds_mission.exit_codes import CANNOT_RUN, FLIGHT_FAILED, INTERRUPTED, RECORDER_DIED, SUCCESS, one_line
 from ds_mission.mission_node import MissionConfig, MissionNode, plan_mission
 from ds_mission.recorder import RecorderConfig, RecorderNode
-from ds_msgs_py.node_tools import StackNode, config_arguments, config_overrides, spin_until, subscription
+from ds_msgs_py.node_tools import StackNode, config_arguments, config_overrides, freeze_startup_objects, make_executor, spin_until, subscription
 from ds_msgs_py.topics import (
     CORE_ROLES,
     LIVE,
@@ -383,7 +383,7 @@ def _result(monitor: Monitor, stack: StackConfig, started: float, reason: str = 
     )
 
 
-def _settle(executor: SingleThreadedExecutor, monitor: Monitor, give_up: Callable[[], bool] = lambda: False,
+def _settle(executor: Executor, monitor: Monitor, give_up: Callable[[], bool] = lambda: False,
             seconds: float = 30.0) -> None:
     """After the outcome: wait for the simulator's final status and for the recorder to catch up
     with the flight (it may lag on a busy machine; KEEP_ALL queues keep what it has not taken),
@@ -414,7 +414,7 @@ def _fly_in_process(stack: StackConfig, configs: dict[str, Any], progress: Calla
     rclpy.init(domain_id=domain_id)
     nodes: list[Node] = []
     try:
-        executor = SingleThreadedExecutor()
+        executor = make_executor()
         for role in started_here(stack, configs):
             nodes.append(NODE_CLASSES[role](parameter_overrides=config_overrides(configs[role])))
         monitor = Monitor(progress, stack.record)
@@ -422,6 +422,7 @@ def _fly_in_process(stack: StackConfig, configs: dict[str, Any], progress: Calla
         nodes.append(monitor)
         for node in nodes:
             executor.add_node(node)
+        freeze_startup_objects()
         deadline = started + stack.flight_timeout
         spin_until(executor, lambda: swapper.poll() or monitor.done or time.monotonic() > deadline)
         timed_out = time.monotonic() > deadline  # else an interrupt (SIGINT/SIGTERM shut the context down)
@@ -548,7 +549,7 @@ def _fly_processes(stack: StackConfig, configs: dict[str, Any], progress: Callab
     try:
         monitor = Monitor(progress, stack.record)
         swapper = PolicySwapper(monitor, stack.swaps)
-        executor = SingleThreadedExecutor()
+        executor = make_executor()
         executor.add_node(monitor)
         deadline = started + stack.flight_timeout
 

@@ -9,6 +9,7 @@ line (``--ros-args -p name:=value``) and inside one process (``parameter_overrid
 from __future__ import annotations
 
 import dataclasses
+import gc
 import json
 import os
 import sys
@@ -16,7 +17,8 @@ import typing
 from typing import Any, Callable, Iterable, TypeVar
 
 import rclpy
-from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.executors import Executor, ExternalShutdownException, SingleThreadedExecutor
+from rclpy.experimental import EventsExecutor
 from rclpy.event_handler import PublisherEventCallbacks, SubscriptionEventCallbacks
 from rclpy.node import Node
 from rclpy.parameter import Parameter
@@ -160,7 +162,16 @@ class GatedPublisher:
             self._retry = None
 
 
-def spin_until(executor: SingleThreadedExecutor, done: Callable[[], bool], timeout_sec: float = 0.05) -> None:
+def make_executor() -> Executor:
+    """The executor every node and launcher spins: rclpy's C++ ``EventsExecutor`` (callbacks
+    dispatched from events, no wait set rebuilt in Python on every wake-up), or with
+    ``DS_EXECUTOR=single`` the pure-Python ``SingleThreadedExecutor``."""
+    if os.environ.get("DS_EXECUTOR", "events") == "single":
+        return SingleThreadedExecutor()
+    return EventsExecutor()
+
+
+def spin_until(executor: Executor, done: Callable[[], bool], timeout_sec: float = 0.05) -> None:
     """Spin ``executor`` until ``done()`` or the context shuts down (SIGINT/SIGTERM)."""
     try:
         while rclpy.ok() and not done():
@@ -194,6 +205,18 @@ def node_arguments(argv: list[str] | None, config_cls: type) -> list[str]:
     return [*out, "--ros-args", *params]
 
 
+def freeze_startup_objects() -> None:
+    """Collect once, then move every object alive after start-up (rclpy, torch, numpy, the node)
+    into the collector's permanent generation (:func:`gc.freeze`).
+
+    Without this, Python's cyclic collector re-scans those hundreds of thousands of objects during
+    the flight: pauses of 10-85 ms (gen 1 and 2, measured in every node of a 400-decision realtime
+    flight), several times the 14.75 ms deadline of a realtime step. After it, a collection scans
+    only what the flight itself allocated."""
+    gc.collect()
+    gc.freeze()
+
+
 def run_node(make_node: Callable[[], Node], args: list[str] | None = None) -> int:
     """Entry point body: init, build the node, spin it until it is done or shut down, clean up.
 
@@ -206,8 +229,9 @@ def run_node(make_node: Callable[[], Node], args: list[str] | None = None) -> in
         node = make_node()
         node.get_logger().info(f"{DISCOVERY_RANGE}={os.environ.get(DISCOVERY_RANGE)}, "
                                f"ROS_DOMAIN_ID={os.environ.get('ROS_DOMAIN_ID', '0')}")
-        executor = SingleThreadedExecutor()
+        executor = make_executor()
         executor.add_node(node)
+        freeze_startup_objects()
         try:
             spin_until(executor, getattr(node, "finished", lambda: False))
         finally:

@@ -104,7 +104,8 @@ class TrainConfig:
     algorithm: str = "ppo"  # ppo | sac
     total_steps: int = 60_000_000  # environment decision steps
     stop_at_steps: int = 0  # >0: checkpoint and pause there (resume later with --resume)
-    budget_minutes: float = 0.0  # >0: the run ends after this much training wall time (or total_steps)
+    budget_minutes: float = 0.0  # >0: the run ends after this much training time (or total_steps)
+    budget_clock: str = "wall"  # wall | cpu: the process's CPU time, immune to pauses and other load (sweeps)
     seed: int = 1
     threads: int = 1
     device: str = "auto"  # networks and updates: auto (CUDA when available) | cpu | cuda[:N]; the simulator is on the CPU
@@ -124,6 +125,12 @@ class TrainConfig:
     training_sr_fraction: float = 0.25
     log_every_seconds: float = 30.0
     tensorboard: bool = True  # event files next to log.csv (tensorboard --logdir runs)
+
+    def __post_init__(self) -> None:
+        if self.algorithm not in ("ppo", "sac"):
+            raise ValueError(f"algorithm must be ppo or sac, got {self.algorithm!r}")
+        if self.budget_clock not in ("wall", "cpu"):
+            raise ValueError(f"budget_clock must be wall or cpu, got {self.budget_clock!r}")
 
     def to_dict(self) -> dict[str, Any]:
         return asdict(self)
@@ -300,16 +307,13 @@ def stage_command(root: str, name: str, resume: bool = False) -> list[str]:
 # study's profile (names as in the paper; ``python -m ds_mission.sweep --study NAME`` runs one).
 STUDIES: dict[str, dict[str, list[str]]] = {
     "obs": {name: [f"env.observation_set={name}"] for name in ("E1", "E2", "E3", "E4", "G1", "E0", "E0'")},
-    # xi_edot = 5 makes the harvest term as large as the progress term (docs/training.md); the
-    # project's first weight (0.02) is kept as rwd1_xi0.02, where Rwd.1 is nearly Rwd.2
-    "reward": {**{name: [f"env.reward={name}", "env.xi_edot=5"] for name in ("rwd1", "rwd2", "rwd3", "rwd4")},
-               "rwd1_xi0.02": ["env.reward=rwd1", "env.xi_edot=0.02"]},
+    # xi_edot = 5 makes the harvest term as large as the progress term (docs/training.md); Rwd.1 at
+    # the project's first weight (0.02), where it is nearly Rwd.2, is the observation study's E1
+    "reward": {name: [f"env.reward={name}", "env.xi_edot=5"] for name in ("rwd1", "rwd2", "rwd3", "rwd4")},
     "arch": {
         "512x512x512": ["network.actor_hidden=(512,512,512)", "network.critic_hidden=(512,512,512)"],
         "512x512": ["network.actor_hidden=(512,512)", "network.critic_hidden=(512,512)"],
         "256x256x256": ["network.actor_hidden=(256,256,256)", "network.critic_hidden=(256,256,256)"],
-        "512x512x512/1024x1024x1024": ["network.actor_hidden=(512,512,512)",
-                                       "network.critic_hidden=(1024,1024,1024)"],
         "128x128": ["network.actor_hidden=(128,128)", "network.critic_hidden=(128,128)"],
     },
 }

@@ -102,8 +102,8 @@ class TrainingRun:
         self.best_sr = -1.0
         self.best_step = 0
         self.evaluations: list[dict[str, float]] = []
-        self.elapsed_before = 0.0
-        self.started = time.time()
+        self.elapsed_before = self.cpu_before = 0.0
+        self.started, self.cpu_started = time.time(), time.process_time()
         self.last_print = 0.0
         self.recent: deque[str] = deque(maxlen=2000)
         self.late = {"episodes": 0, "successes": 0}  # Training SR's episodes (see the module docstring)
@@ -139,7 +139,8 @@ class TrainingRun:
         saved = source.get("stages", [])
         self.stages = saved if saved and saved[-1]["run_dir"] == str(self.dir) else [*saved, self.stages[-1]]
         self.elapsed_before = source["elapsed"]
-        self.started = time.time()
+        self.cpu_before = source.get("cpu_elapsed", source["elapsed"])
+        self.started, self.cpu_started = time.time(), time.process_time()
         torch.set_rng_state(source["torch_rng"])
 
     # ------------------------------------------------------------------ during the run
@@ -148,12 +149,24 @@ class TrainingRun:
         return self.elapsed_before + time.time() - self.started
 
     @property
+    def cpu_elapsed(self) -> float:
+        """CPU seconds of this process (all its threads) over the run, resumes included."""
+        return self.cpu_before + time.process_time() - self.cpu_started
+
+    @property
+    def budget_used(self) -> float:
+        """Seconds counted against ``budget_minutes``: wall time, or with ``budget_clock = "cpu"`` this
+        process's CPU time (all its threads), which a pause (SIGSTOP) or another process's load
+        does not consume: with one torch thread it equals wall time on an uncontended core."""
+        return self.cpu_elapsed if self.cfg.budget_clock == "cpu" else self.elapsed
+
+    @property
     def progress(self) -> float:
         """How much of the run is done, in [0, 1]: the share of ``total_steps``, or of
-        ``budget_minutes`` of wall time where that is further along."""
+        ``budget_minutes`` (of ``budget_clock``) where that is further along."""
         by_steps = self.step / self.cfg.total_steps
         if self.cfg.budget_minutes > 0:
-            return max(by_steps, self.elapsed / (60.0 * self.cfg.budget_minutes))
+            return max(by_steps, self.budget_used / (60.0 * self.cfg.budget_minutes))
         return by_steps
 
     @property
@@ -319,7 +332,8 @@ class TrainingRun:
         payload = {**algorithm_state(), "algorithm": self.cfg.algorithm, "config": self.cfg.to_dict(),
                    "curriculum": self.curriculum.state_dict(), "env": self.env.state_dict(), "obs": self.obs,
                    "step": self.step, "next_eval": self.next_eval, "next_ckpt": self.next_ckpt,
-                   "elapsed": self.elapsed, "best_sr": self.best_sr, "best_step": self.best_step,
+                   "elapsed": self.elapsed, "cpu_elapsed": self.cpu_elapsed, "best_sr": self.best_sr,
+                   "best_step": self.best_step,
                    "evaluations": self.evaluations, "recent": list(self.recent), "late": self.late,
                    "snapshots": self.snapshots, "episode_return": self._return, "episode_length": self._length,
                    "torch_rng": torch.get_rng_state(), "stages": self.stages}
@@ -334,7 +348,8 @@ class TrainingRun:
         self.checkpoint(algorithm_state)
         self.export(policy_module, self.dir / "final.pt",
                     {"selection_success_rate": self.evaluations[-1]["success_rate"]})
-        summary = {"steps": self.step, "minutes": round(self.elapsed / 60, 2), "training_sr": self.training_sr,
+        summary = {"steps": self.step, "minutes": round(self.elapsed / 60, 2),
+                   "cpu_minutes": round(self.cpu_elapsed / 60, 2), "training_sr": self.training_sr,
                    "training_sr_episodes": self.late["episodes"], "best_selection_sr": self.best_sr,
                    "best_step": self.best_step, "snapshots": self.snapshots}
         (self.dir / "summary.json").write_text(json.dumps(summary, indent=1))

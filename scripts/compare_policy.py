@@ -19,14 +19,14 @@ import math
 import ds_msgs_py  # noqa: F401  (loopback discovery before rclpy loads)
 import numpy as np
 import rclpy
-from rclpy.executors import SingleThreadedExecutor
+
 from rclpy.serialization import deserialize_message
 from sensor_msgs.msg import JointState
 
 from ds_mission.bag import BagError, read_bag
 from ds_mission.exit_codes import ArgumentParser, fail
 from ds_mission.replay import ObservationFeeder
-from ds_msgs_py.node_tools import config_overrides, spin_until
+from ds_msgs_py.node_tools import config_overrides, make_executor, spin_until
 from ds_msgs_py.topics import SIM, stamp_ns
 from ds_policy.policy_node import PolicyConfig, PolicyNode
 
@@ -81,7 +81,7 @@ def main(argv: list[str] | None = None) -> int:
             return fail("compare_policy", f"the bag's observations are {list(obs_msgs[0].name)}, "
                         f"the policy takes {list(policy.spec.features)}")
         feeder = ObservationFeeder(obs_msgs, args.answer_timeout)
-        executor = SingleThreadedExecutor()
+        executor = make_executor()
         executor.add_node(policy)
         executor.add_node(feeder)
         spin_until(executor, feeder.finished, timeout_sec=0.01)

@@ -19,13 +19,13 @@ import time
 
 import ds_msgs_py  # noqa: F401  (loopback discovery before rclpy loads)
 import rclpy
-from rclpy.executors import SingleThreadedExecutor
+
 from tqdm import tqdm
 
 from ds_mission.bag import BagError, is_finalized, read_bag
 from ds_mission.exit_codes import ArgumentParser, fail
 from ds_mission.replay import BagPlayer
-from ds_msgs_py.node_tools import spin_until
+from ds_msgs_py.node_tools import make_executor, spin_until
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -53,7 +53,7 @@ def main(argv: list[str] | None = None) -> int:
     rclpy.init()
     try:
         player = BagPlayer(records, None if args.fast else args.rate, args.wait_for_subscribers)
-        executor = SingleThreadedExecutor()
+        executor = make_executor()
         executor.add_node(player)
         started = time.monotonic()
         with tqdm(total=len(records), unit="msg", leave=False, disable=not sys.stderr.isatty()) as bar:

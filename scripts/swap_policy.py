@@ -21,9 +21,10 @@ from pathlib import Path
 
 import ds_msgs_py  # noqa: F401  (loopback discovery before rclpy loads)
 import rclpy
-from rclpy.executors import SingleThreadedExecutor
+
 from rclpy.parameter import Parameter
 from rclpy.parameter_client import AsyncParameterClient
+from ds_msgs_py.node_tools import make_executor
 
 ACCEPTED, REFUSED, UNREACHABLE = 0, 1, 2
 
@@ -33,7 +34,7 @@ def swap(node_name: str, policy: str, timeout: float) -> tuple[int, str]:
     rclpy.init()
     try:
         client_node = rclpy.create_node("ds_swap_policy")
-        executor = SingleThreadedExecutor()
+        executor = make_executor()
         executor.add_node(client_node)
         client = AsyncParameterClient(client_node, node_name)
         if not client.wait_for_services(timeout_sec=timeout):

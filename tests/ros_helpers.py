@@ -20,13 +20,14 @@ import numpy as np
 
 import ds_msgs_py  # noqa: F401  (loopback discovery before anything loads rclpy)
 import rclpy
-from rclpy.executors import SingleThreadedExecutor
+
 from rclpy.parameter import Parameter
 from rclpy.parameter_client import AsyncParameterClient
 
 from ds_mission.bag import read_bag
 from ds_mission.stack import MODULES, Monitor, ProcessGroup, StackConfig, node_configs
 from ds_msgs_py.topics import STATE_LABELS
+from ds_msgs_py.node_tools import make_executor
 from ds_policy.policy_file import load_policy
 from ds_sim.config import EnvConfig, make_config
 from ds_sim.env import DynamicSoaringEnv
@@ -144,7 +145,7 @@ class StackDriver:
         self.group = ProcessGroup(self.stack, node_configs(self.stack))
         rclpy.init()
         self.monitor = Monitor(None, self.stack.record)
-        self.executor = SingleThreadedExecutor()
+        self.executor = make_executor()
         self.executor.add_node(self.monitor)
         return self
 

@@ -1,10 +1,11 @@
 """Ablation studies on Ray: every (configuration, seed) of a study is one Ray task of one CPU.
 
-    python -m ds_mission.sweep --study obs|reward|arch|FILE --seeds K --budget-minutes M --out DIR
-        [--profile ppo] [--episodes 1000] [--workers 2] [--address ADDR]
+    python -m ds_mission.sweep --study obs|reward|arch|FILE --seeds K [--seeds-of NAME=K ...]
+        --budget-minutes M --out DIR [--profile ppo] [--episodes 1000] [--workers 2] [--address ADDR]
 
 A trial trains ``python -m ds_policy.train --config PROFILE`` with its configuration's
-overrides, ``seed=k``, ``budget_minutes=M`` and one torch thread into
+overrides, ``seed=k``, ``budget_minutes=M`` of CPU time (``budget_clock=cpu``: the same compute for every
+trial however loaded the machine is, and paused trials lose nothing) and one torch thread into
 ``DIR/<study>/<config>/seed<k>``, then evaluates itself by the paper's protocol: the mean Test
 SR of its fixed late snapshots (``snapshot_*.pt``, 80-100 % of the budget), ``episodes``
 missions each of the paper's test distribution (seeds 0 ..), and the run's Training SR (last
@@ -89,11 +90,25 @@ def load_study(spec: str) -> tuple[str, dict[str, tuple[str | None, list[str]]]]
 
 
 def plan(study: str, configs: dict[str, tuple[str | None, list[str]]], seeds: int, profile: str,
-         budget_minutes: float, episodes: int, out: Path) -> list[Trial]:
-    """Every (configuration, seed) as a :class:`Trial`, seeds 1 .. ``seeds``."""
-    return [Trial(study, name, seed, own or profile, tuple(over), budget_minutes, episodes,
+         budget_minutes: float, episodes: int, out: Path, seeds_of: dict[str, int] | None = None) -> list[Trial]:
+    """Every (configuration, seed) as a :class:`Trial`: seeds 1 .. ``seeds`` (1 .. ``seeds_of[name]``
+    for the configurations named there), seed-major (every configuration's seed 1 first), so that a
+    sweep stopped early has seen every configuration."""
+    counts = {name: (seeds_of or {}).get(name, seeds) for name in configs}
+    return [Trial(study, name, seed, configs[name][0] or profile, tuple(configs[name][1]), budget_minutes, episodes,
                   str(out / study / name.replace("/", "-") / f"seed{seed}"))
-            for name, (own, over) in configs.items() for seed in range(1, seeds + 1)]
+            for seed in range(1, max(counts.values()) + 1) for name in configs if seed <= counts[name]]
+
+
+def parse_seeds_of(items: list[str], configs: dict[str, Any]) -> dict[str, int]:
+    """``NAME=K`` strings -> {NAME: K}; NAME must be a configuration of the study, K >= 1."""
+    counts = {}
+    for item in items:
+        name, _, count = item.rpartition("=")
+        if name not in configs or not count.isdigit() or int(count) < 1:
+            raise ValueError(f"--seeds-of {item!r}: expected NAME=K with NAME one of {sorted(configs)} and K >= 1")
+        counts[name] = int(count)
+    return counts
 
 
 def run_trial(trial: Trial) -> dict[str, Any]:
@@ -105,7 +120,7 @@ def run_trial(trial: Trial) -> dict[str, Any]:
     started = time.time()
     try:
         argv = ["--config", trial.profile, "--run-dir", str(run_dir), *trial.overrides, f"seed={trial.seed}",
-                f"budget_minutes={trial.budget_minutes}", "threads=1"]
+                f"budget_minutes={trial.budget_minutes}", "budget_clock=cpu", "threads=1"]
         if (run_dir / "last.ckpt").exists():
             argv.append("--resume")
         code = train_main(argv)
@@ -167,7 +182,9 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
     parser = argparse.ArgumentParser(prog="python -m ds_mission.sweep", description=__doc__.split("\n\n")[0])
     parser.add_argument("--study", required=True, help=f"{', '.join(STUDIES)} or a JSON/YAML file")
     parser.add_argument("--seeds", type=int, default=2, help="seeds 1 .. K per configuration")
-    parser.add_argument("--budget-minutes", type=float, required=True, help="training wall time per trial")
+    parser.add_argument("--seeds-of", action="append", default=[], metavar="NAME=K",
+                        help="another seed count for one configuration (repeatable), e.g. --seeds-of E1=3")
+    parser.add_argument("--budget-minutes", type=float, required=True, help="training CPU minutes per trial (budget_clock=cpu)")
     parser.add_argument("--profile", default="ppo", choices=sorted(PROFILES), help="training profile")
     parser.add_argument("--episodes", type=int, default=1000, help="test missions per snapshot")
     parser.add_argument("--workers", type=int, default=2, help="local Ray CPUs (trials at a time)")
@@ -184,10 +201,11 @@ def main(argv: list[str] | None = None) -> int:
         if args.seeds < 1 or args.budget_minutes <= 0 or args.episodes < 1 or args.workers < 1:
             raise ValueError("--seeds, --episodes and --workers must be >= 1 and --budget-minutes > 0")
         study, configs = load_study(args.study)
+        seeds_of = parse_seeds_of(args.seeds_of, configs)
     except ValueError as exc:
         print(f"python -m ds_mission.sweep: {exc}", file=sys.stderr)
         return 2
-    trials = plan(study, configs, args.seeds, args.profile, args.budget_minutes, args.episodes, args.out)
+    trials = plan(study, configs, args.seeds, args.profile, args.budget_minutes, args.episodes, args.out, seeds_of)
     results = run_sweep(trials, args.workers, args.address)
     budget = {"minutes_per_trial": args.budget_minutes, "profile": args.profile, "trials_at_a_time": args.workers,
               "test_episodes_per_snapshot": args.episodes, "address": args.address}
