@@ -74,7 +74,9 @@ class MissionJudge:
         b.episodes.time[0] = sample.time
         decisions = -(-sample.step // self.k)  # the decision under way counts, as in the env
         with np.errstate(invalid="ignore"):
-            code, reason = (int(c[0]) for c in classify_end(*b.end_conditions()))
+            success, low, slow, steep, nonfinite = b.end_conditions()
+            hit = bool(success[0] or low[0] or slow[0] or steep[0])  # classify only an ending (as the batch does)
+            code, reason = (int(c[0]) for c in classify_end(success, low, slow, steep, nonfinite)) if hit else (RUNNING, 0)
         if code != RUNNING:
             return Verdict(str(OUTCOMES[code]), str(CRASH_REASONS[reason]), sample.time, decisions)
         if sample.step % self.k == 0 and decisions >= self.config.max_decisions:

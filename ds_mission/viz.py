@@ -84,19 +84,28 @@ def energy_vector(sample: StateSample, judge: MissionJudge) -> Vector3Stamped:
     return pack_vector(sample.time, e_k + e_p, e_k, e_p)
 
 
-class FlightDrawing:
-    """The path flown so far, a pose per decision; :meth:`add` says when to publish it."""
+MAX_PATH_POSES = 256  # a 1000-pose Path costs ~4 ms to publish (rclpy converts every pose in Python)
 
-    def __init__(self, path_every: int) -> None:
-        if path_every < 1:
-            raise ValueError(f"path_every must be >= 1, got {path_every}")
+
+class FlightDrawing:
+    """The path flown so far, a pose per decision, at most ``max_poses`` of them: when full, every
+    other pose but the newest is dropped (the path keeps its shape at half the resolution), so a
+    publish costs the same (~1 ms) however long the flight; :meth:`add` says when to publish it."""
+
+    def __init__(self, path_every: int, max_poses: int = MAX_PATH_POSES) -> None:
+        if path_every < 1 or max_poses < 2:
+            raise ValueError(f"path_every must be >= 1 and max_poses >= 2, got {path_every} and {max_poses}")
         self.path_every = path_every
+        self.max_poses = max_poses
         self.path = Path()
         self.path.header.frame_id = WORLD_FRAME
 
     def add(self, sample: StateSample, decision: int, ended: bool) -> bool:
         """Append the decision's pose; True when the path is due (every ``path_every``
         decisions, and at the end)."""
-        self.path.poses.append(path_pose(sample))
+        poses = self.path.poses
+        poses.append(path_pose(sample))
+        if len(poses) > self.max_poses:
+            self.path.poses = poses[:-1:2] + poses[-1:]
         self.path.header.stamp = to_stamp(sample.time)
         return decision % self.path_every == 0 or ended

@@ -139,6 +139,12 @@ def to_stamp(seconds: float) -> Time:
     return Time(sec=total // 1_000_000_000, nanosec=total % 1_000_000_000)
 
 
+def set_stamp(stamp: Time, seconds: float) -> None:
+    """Write simulation seconds into an existing ``Time`` (as :func:`to_stamp`, without a new message)."""
+    total = int(round(seconds * 1e9))
+    stamp.sec, stamp.nanosec = total // 1_000_000_000, total % 1_000_000_000
+
+
 def stamp_ns(stamp: Time) -> int:
     """A stamp as integer nanoseconds (exact; use it to match messages)."""
     return stamp.sec * 1_000_000_000 + stamp.nanosec
@@ -148,9 +154,12 @@ def stamp_seconds(stamp: Time) -> float:
     return stamp_ns(stamp) * 1e-9
 
 
-def pack_clock(seconds: float) -> Clock:
-    """``/clock`` at simulation time ``seconds``."""
-    return Clock(clock=to_stamp(seconds))
+def pack_clock(seconds: float, into: Clock | None = None) -> Clock:
+    """``/clock`` at simulation time ``seconds`` (written into ``into`` when given: the simulator
+    reuses one message per topic, since rclpy serialises it inside ``publish``)."""
+    msg = Clock() if into is None else into
+    set_stamp(msg.clock, seconds)
+    return msg
 
 
 def _finite(topic: str, what: str, values: Any) -> None:
@@ -180,10 +189,14 @@ class StateSample:
     step: int
 
 
-def pack_state_vector(sample: StateSample) -> Float64MultiArray:
-    """``/ds/state_vector``: one dimension labelled ``u,theta,psi,x,y,z,phi,CL,t,step``."""
-    msg = Float64MultiArray()
-    msg.layout.dim = [MultiArrayDimension(label=STATE_LAYOUT_LABEL, size=len(STATE_LABELS), stride=len(STATE_LABELS))]
+def pack_state_vector(sample: StateSample, into: Float64MultiArray | None = None) -> Float64MultiArray:
+    """``/ds/state_vector``: one dimension labelled ``u,theta,psi,x,y,z,phi,CL,t,step``
+    (written into ``into``, a message this function packed before, when given)."""
+    msg = into
+    if msg is None:
+        msg = Float64MultiArray()
+        msg.layout.dim = [MultiArrayDimension(label=STATE_LAYOUT_LABEL, size=len(STATE_LABELS),
+                                              stride=len(STATE_LABELS))]
     msg.data = [*map(float, sample.state), float(sample.bank), float(sample.lift_coefficient),
                 float(sample.time), float(sample.step)]
     return msg
@@ -226,13 +239,13 @@ def quaternion_to_euler(x: float, y: float, z: float, w: float) -> tuple[float, 
     return roll, pitch, yaw
 
 
-def pack_odometry(sample: StateSample) -> Odometry:
+def pack_odometry(sample: StateSample, into: Odometry | None = None) -> Odometry:
     """``/ds/state`` for tools (rviz, Foxglove): position in ``world``, the wind-axes attitude in
     ROS's FLU convention (roll = -phi: positive phi banks left; pitch = -theta: climbing is
-    nose-up), airspeed u along the child frame's x in the twist."""
+    nose-up), airspeed u along the child frame's x in the twist (written into ``into`` when given)."""
     u, theta, psi, x, y, z = map(float, sample.state)
-    msg = Odometry()
-    msg.header.stamp = to_stamp(sample.time)
+    msg = Odometry() if into is None else into
+    set_stamp(msg.header.stamp, sample.time)
     msg.header.frame_id = WORLD_FRAME
     msg.child_frame_id = BODY_FRAME
     p = msg.pose.pose.position
@@ -259,10 +272,12 @@ def unpack_odometry(msg: Odometry) -> tuple[np.ndarray, float]:
 
 
 # --------------------------------------------------------------------------- wind
-def pack_vector(seconds: float, x: float, y: float, z: float = 0.0, frame: str = WORLD_FRAME) -> Vector3Stamped:
-    """A ``Vector3Stamped`` (used by ``/ds/wind``, ``/ds/wind_gradient``, ``/ds/action``, latency)."""
-    msg = Vector3Stamped()
-    msg.header.stamp = to_stamp(seconds)
+def pack_vector(seconds: float, x: float, y: float, z: float = 0.0, frame: str = WORLD_FRAME,
+                into: Vector3Stamped | None = None) -> Vector3Stamped:
+    """A ``Vector3Stamped`` (used by ``/ds/wind``, ``/ds/wind_gradient``, ``/ds/action``, latency),
+    written into ``into`` when given."""
+    msg = Vector3Stamped() if into is None else into
+    set_stamp(msg.header.stamp, seconds)
     msg.header.frame_id = frame
     msg.vector.x, msg.vector.y, msg.vector.z = float(x), float(y), float(z)
     return msg

@@ -53,6 +53,16 @@ class PolicyConfig:
     roles: tuple[str, ...] = CORE_ROLES
 
 
+def warmed_up(policy: LoadedPolicy) -> LoadedPolicy:
+    """``policy`` after three batch-1 calls on a zero observation: TorchScript's profiling executor
+    specialises and optimises the graph on its first calls (tens of ms each), which must not
+    happen on a flight's first decisions."""
+    zeros = np.zeros((1, policy.observation_size), np.float32)
+    for _ in range(3):
+        policy(zeros)
+    return policy
+
+
 class PolicyNode(StackNode):
     """TorchScript actor on ``/ds/observation`` -> ``/ds/action``; see the module docstring."""
 
@@ -61,7 +71,7 @@ class PolicyNode(StackNode):
         self.cfg = declare_config(self, PolicyConfig)
         torch.set_num_threads(self.cfg.threads)
         try:
-            self.policy = load_any(self.cfg.policy)
+            self.policy = warmed_up(load_any(self.cfg.policy))
         except PolicyFileError as exc:
             raise SystemExit(f"ds_policy: {exc}") from None
         self.spec = spec_from_metadata(self.policy.metadata)
@@ -108,7 +118,7 @@ class PolicyNode(StackNode):
             if param.name != "policy":
                 return SetParametersResult(successful=False, reason=f"{param.name} is fixed at start-up")
             try:
-                candidate = load_any(str(param.value))
+                candidate = warmed_up(load_any(str(param.value)))
                 self._check_compatible(candidate)
             except PolicyFileError as exc:
                 self.refusals += 1

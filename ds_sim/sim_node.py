@@ -79,6 +79,19 @@ class SimConfig:
                 raise ValueError(f"{name} must be > 0, got {getattr(self, name)}")
 
 
+def warm_up(config: EnvConfig) -> None:
+    """Fly one decision of a scratch batch of ``config``: the first call of the compiled kernel
+    loads (or compiles) it, ~0.1-0.5 s that must not fall inside the flight."""
+    scratch = SoaringBatch(config, 1)
+    scratch.seed([0])
+    scratch.reset_slots(np.array([0]), None)
+    scratch.set_physical_controls(np.array([0.0]), np.array([config.glider.cl_best_glide]))
+    scratch.begin_decision()
+    for _ in range(config.glider.steps_per_decision):
+        scratch.physics_step()
+    scratch.finish_decision()
+
+
 class SimulatorNode(StackNode):
     """One episode of :class:`SoaringBatch` driven by ``/ds/action``; see the module docstring."""
 
@@ -112,6 +125,9 @@ class SimulatorNode(StackNode):
         self._answer: tuple[int, np.ndarray] | None = None  # newest valid (stamp ns, (phi rad, C_L))
         self._watchdog = self.create_timer(0.05, self._check)
         self._ticker = None
+        zero = StateSample(np.zeros(6), 0.0, 0.0, 0.0, 0)
+        self._messages = {"/clock": pack_clock(0.0), "/ds/state": pack_odometry(zero), "/ds/wind": pack_vector(0, 0, 0),
+                          "/ds/wind_gradient": pack_vector(0, 0, 0), "/ds/state_vector": pack_state_vector(zero)}
         self._publish_status()
 
     # ------------------------------------------------------------------ set-up
@@ -124,6 +140,7 @@ class SimulatorNode(StackNode):
             batch = SoaringBatch(config, 1)
             batch.seed([mission.seed])
             batch.reset_slots(np.array([0]), mission.options or None)
+            warm_up(config)
         except (MessageError, ValueError, TypeError) as exc:
             self._abort(f"unusable mission: {exc}")
             return
@@ -265,16 +282,20 @@ class SimulatorNode(StackNode):
             self._finish()
 
     def _publish_step(self) -> None:
+        """The step's five messages, each packed into the topic's one reused message and only for
+        topics somebody listens to (no recorder: /clock and /ds/state are not built at all)."""
         b = self.batch.episodes
         t = float(b.time[0])
         sample = StateSample(b.state[:, 0], float(b.bank[0]), float(b.lift_coefficient[0]), t, self.step)
-        w = self.batch.wind
-        for name, pack in (("/clock", lambda: pack_clock(t)), ("/ds/state", lambda: pack_odometry(sample)),
-                           ("/ds/wind", lambda: pack_vector(t, w.wx[0], w.wy[0])),
-                           ("/ds/wind_gradient", lambda: pack_vector(t, w.dz_x[0], w.dz_y[0])),
-                           ("/ds/state_vector", lambda: pack_state_vector(sample))):
+        w, m = self.batch.wind, self._messages
+        for name, pack in (("/clock", lambda: pack_clock(t, m["/clock"])),
+                           ("/ds/state", lambda: pack_odometry(sample, m["/ds/state"])),
+                           ("/ds/wind", lambda: pack_vector(t, w.wx[0], w.wy[0], into=m["/ds/wind"])),
+                           ("/ds/wind_gradient", lambda: pack_vector(t, w.dz_x[0], w.dz_y[0],
+                                                                     into=m["/ds/wind_gradient"])),
+                           ("/ds/state_vector", lambda: pack_state_vector(sample, m["/ds/state_vector"]))):
             pub = self.pubs[name]
-            if pub.get_subscription_count():  # nobody listening (e.g. no recorder): skip building and serialising
+            if pub.get_subscription_count():
                 pub.publish(pack())
 
     # ------------------------------------------------------------------ ending

@@ -49,6 +49,16 @@ def test_path_pose_energy_and_cadence():
     assert due == [True, False, False, False, True, False, True] and len(drawing.path.poses) == 7
 
 
+def test_path_is_bounded_and_keeps_its_ends() -> None:
+    drawing = FlightDrawing(path_every=1, max_poses=8)
+    for decision in range(100):
+        drawing.add(StateSample(np.array([12.0, 0, 0, float(decision), 0, -5.0]), 0.0, 1.0, 0.059 * decision,
+                                4 * decision), decision, False)
+        assert len(drawing.path.poses) <= 8
+    xs = [pose.pose.position.x for pose in drawing.path.poses]
+    assert xs[0] == 0.0 and xs[-1] == 99.0 and xs == sorted(xs)
+
+
 def test_live_view_has_a_ros2msg_channel_per_topic():
     from ds_mission.foxglove_live import channels
     from ds_msgs_py.topics import TOPICS
