@@ -7,6 +7,7 @@ latency through DDS (across processes and in one process), deadline misses in re
     OMP_NUM_THREADS=1 python benchmarks/stack.py                 # full run (~4 min)
     OMP_NUM_THREADS=1 python benchmarks/stack.py --quick         # smaller samples (~40 s)
     OMP_NUM_THREADS=1 python benchmarks/stack.py --realtime-only --busy-loops 2   # 5 x 2000 decisions, loaded
+    OMP_NUM_THREADS=1 python benchmarks/stack.py --realtime-only --busy-loops 2 --realtime-priority 0
     python benchmarks/stack.py --policy runs/e1/best.pt --json out/stack_bench.json
 
 Without --policy it flies the shipped policy if there is one, else the PPO trainer's policy
@@ -40,7 +41,8 @@ from ds_policy.policy_node import PolicyConfig, PolicyNode
 from ds_sim.config import make_config
 from ds_sim.env import DynamicSoaringEnv
 
-MISSION = {"state": {"z": 200.0}}
+MISSION = {"state": {"z": 200.0}}  # reset options
+FAR_TARGET = {"target_distance": 20_000.0}  # m: the shipped policy soars toward it for 2000 decisions
 
 
 def percentiles(seconds: list[float] | np.ndarray) -> dict[str, float]:
@@ -52,8 +54,8 @@ def lockstep(policy: str, decisions: int, out: Path, in_process: bool, record: b
     """``repeat`` flights; the figures of the median one (by RTF) and the best RTF."""
     runs = []
     for i in range(repeat):
-        cfg = StackConfig(policy=policy, seed=3, options=MISSION, env={"max_decisions": decisions}, record=record,
-                          in_process=in_process,
+        cfg = StackConfig(policy=policy, seed=3, options=MISSION, env={"max_decisions": decisions, **FAR_TARGET},
+                          record=record, in_process=in_process,
                           out=out / f"lockstep_{'in' if in_process else 'proc'}_{int(record)}_{i}")
         r = fly(cfg)
         runs.append({"rtf": r.rtf, "decisions": r.decisions, "wall_s": r.wall_s, "outcome": r.outcome,
@@ -63,15 +65,17 @@ def lockstep(policy: str, decisions: int, out: Path, in_process: bool, record: b
     return {**runs[len(runs) // 2], "rtf_best": runs[-1]["rtf"], "rtf_all": [run["rtf"] for run in runs]}
 
 
-def realtime(policy: str, decisions: int, out: Path, rtf: float, runs: int, in_process: bool) -> dict:
-    """``runs`` realtime flights of ``decisions`` decisions: deadline misses of each and in all."""
+def realtime(policy: str, decisions: int, out: Path, rtf: float, runs: int, in_process: bool, priority: int) -> dict:
+    """``runs`` realtime flights of ``decisions`` decisions: deadline misses of each and in all
+    (``priority``: the stack's ``realtime_priority``, 0 for normal scheduling)."""
     flights = []
     for i in range(runs):
         cfg = StackConfig(policy=policy, mode="realtime", rtf=rtf, seed=3, options=MISSION, record=False,
-                          in_process=in_process, env={"max_decisions": decisions},
+                          in_process=in_process, env={"max_decisions": decisions, **FAR_TARGET},
+                          realtime_priority=priority,
                           out=out / f"realtime_{'in' if in_process else 'proc'}_{i}")
         r = fly(cfg)
-        flights.append({"decisions": r.decisions, "deadline_misses": int(r.sim["deadline_misses"]),
+        flights.append({"decisions": r.decisions, "sched_fifo_priority": r.realtime_priority, "deadline_misses": int(r.sim["deadline_misses"]),
                         "failsafe_engagements": int(r.sim["failsafe_engagements"]), "rtf_achieved": r.rtf,
                         "answer_median_ms": float(r.sim["answer_ms_median"]),
                         "answer_p99_ms": float(r.sim["answer_ms_p99"])})
@@ -93,7 +97,7 @@ def busy_loops(n: int) -> list[subprocess.Popen]:
 def observations(policy_path: str, n: int) -> list:
     """``n`` realistic observation messages (an env flight of the policy, repeated)."""
     policy = load_policy(policy_path)
-    env = DynamicSoaringEnv(make_config(observation_set=policy.observation_set))
+    env = DynamicSoaringEnv(make_config(observation_set=policy.observation_set, **FAR_TARGET))
     obs, _ = env.reset(seed=3, options=MISSION)
     msgs = []
     for i in range(n):
@@ -156,10 +160,12 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--policy", help="policy file (default: shipped, else a stand-in actor)")
     p.add_argument("--decisions", type=int, default=1000, help="decisions per lockstep flight")
     p.add_argument("--realtime-decisions", type=int, default=2000, help="decisions per RTF-1 flight (x 59 ms)")
-    p.add_argument("--realtime-runs", type=int, default=5, help="RTF-1 flights")
+    p.add_argument("--realtime-runs", type=int, default=5, help="RTF-1 flights (0: none)")
     p.add_argument("--realtime-in-process", action="store_true", help="also fly the RTF-1 flights in one process")
     p.add_argument("--realtime-only", action="store_true", help="skip the lockstep and latency figures")
     p.add_argument("--busy-loops", type=int, default=0, help="CPU-spinning processes during the realtime flights")
+    p.add_argument("--realtime-priority", type=int, default=StackConfig.realtime_priority,
+                   help="the stack's SCHED_FIFO priority for the realtime chain (0: normal scheduling)")
     p.add_argument("--samples", type=int, default=2000, help="latency samples")
     p.add_argument("--repeat", type=int, default=3, help="lockstep flights per configuration (median reported)")
     p.add_argument("--quick", action="store_true", help="300 decisions, 1 realtime flight of 100 decisions, 500 samples, 1 repeat")
@@ -194,13 +200,16 @@ def main(argv: list[str] | None = None) -> int:
                       f"median {f['answer_median_ms']:.2f} ms, p99 {f['answer_p99_ms']:.2f} ms)", flush=True)
     loops = busy_loops(args.busy_loops)
     try:
-        for in_process in (False, True) if args.realtime_in_process else (False,):
+        for in_process in ((False, True) if args.realtime_in_process else (False,)) if args.realtime_runs > 0 else ():
             key = f"realtime_rtf1{'_one_process' if in_process else ''}"
             where = "one process" if in_process else "5 processes"
             print(f"realtime at RTF 1, {where}, {args.busy_loops} busy loops: {args.realtime_runs} flights of "
                   f"{args.realtime_decisions} decisions", flush=True)
-            figures[key] = rt = realtime(policy, args.realtime_decisions, out, 1.0, args.realtime_runs, in_process)
-            print(f"realtime at RTF 1, {where}, {args.busy_loops} busy loops: {rt['deadline_misses']} deadline "
+            figures[key] = rt = realtime(policy, args.realtime_decisions, out, 1.0, args.realtime_runs, in_process,
+                                         args.realtime_priority)
+            fifo = rt["flights"][0]["sched_fifo_priority"]
+            print(f"realtime at RTF 1, {where}, {args.busy_loops} busy loops, "
+                  f"{f'SCHED_FIFO {fifo}' if fifo else 'normal scheduling'}: {rt['deadline_misses']} deadline "
                   f"misses of {rt['decisions']} decisions ({100 * rt['miss_rate']:.2f} %, worst flight "
                   f"{100 * rt['worst_flight_miss_rate']:.2f} %)", flush=True)
     finally:

@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import ds_msgs_py  # noqa: F401  (loopback discovery before rclpy loads)
 
+import contextlib
 import ctypes
 import json
 import math
@@ -37,12 +38,21 @@ from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.parameter_client import AsyncParameterClient
 
+from ds_mission import scheduling
 from ds_mission.bag import BagError, repair_in_place
 from ds_mission.foxglove_live import LiveConfig, LiveNode
 from ds_mission.exit_codes import CANNOT_RUN, FLIGHT_FAILED, INTERRUPTED, RECORDER_DIED, SUCCESS, one_line
 from ds_mission.mission_node import MissionConfig, MissionNode, plan_mission
 from ds_mission.recorder import RecorderConfig, RecorderNode
-from ds_msgs_py.node_tools import StackNode, config_arguments, config_overrides, freeze_startup_objects, make_executor, spin_until, subscription
+from ds_msgs_py.node_tools import (
+    StackNode,
+    config_arguments,
+    config_overrides,
+    freeze_startup_objects,
+    make_executor,
+    spin_until,
+    subscription,
+)
 from ds_msgs_py.topics import (
     CORE_ROLES,
     LIVE,
@@ -109,6 +119,16 @@ class StackConfig:
     live: bool = False  # serve the flight to Foxglove (ds_mission.foxglove_live)
     live_port: int = 8765
     swaps: tuple[tuple[float, str], ...] = ()  # (sim time s, policy): set the policy node's file when t >= T
+    # realtime mode: SCHED_FIFO priority of the simulator, observation builder and policy where the
+    # system permits it (ds_mission.scheduling); 0: normal scheduling
+    realtime_priority: int = 40
+
+    @property
+    def chain_priority(self) -> int:
+        """The SCHED_FIFO priority the critical chain gets in this flight (0: none)."""
+        if self.mode != "realtime" or self.realtime_priority <= 0 or not scheduling.allowed(self.realtime_priority):
+            return 0
+        return self.realtime_priority
 
     @property
     def roles(self) -> tuple[str, ...]:
@@ -170,6 +190,8 @@ def preflight(stack: StackConfig) -> dict[str, Any]:
         raise StackError("the reset options and env overrides must be JSON objects (dicts)")
     if not (math.isfinite(stack.flight_timeout) and stack.flight_timeout > 0) or stack.threads < 1:
         raise StackError(f"flight_timeout must be > 0 s and threads >= 1, got {stack.flight_timeout}, {stack.threads}")
+    if not 0 <= stack.realtime_priority <= 99:
+        raise StackError(f"--realtime-priority is a SCHED_FIFO priority in 0..99 (0: none), got {stack.realtime_priority}")
     unknown = sorted(set(stack.without) - set(CORE_ROLES))
     if unknown:
         raise StackError(f"--without takes roles of the flight {list(CORE_ROLES)}, got {unknown}")
@@ -223,6 +245,7 @@ class FlightResult:
     recorder_died: bool = False
     domain_id: int | None = None  # the ROS domain the run flew in
     swaps: list[dict[str, Any]] = field(default_factory=list)  # --swap-at: asked, answered, from which time
+    realtime_priority: int = 0  # SCHED_FIFO priority the realtime chain ran at (0: normal scheduling)
 
     def exit_code(self) -> int:
         """The run's exit code (:mod:`ds_mission.exit_codes`)."""
@@ -250,6 +273,10 @@ class FlightResult:
         lines += [f"policy swap   at t = {w['asked_at']:.2f} s: {w['policy']} "
                   + (f"accepted, flies the decisions after t = {w['flies_after']:.2f} s" if w["accepted"]
                      else f"refused ({w['reason']})") for w in self.swaps]
+        if self.sim.get("mode") == "realtime":
+            lines.append("scheduling    " + (f"SCHED_FIFO {self.realtime_priority} for simulator, observation, policy"
+                                           if self.realtime_priority else
+                                           "normal (SCHED_FIFO off or not permitted: docs/ros-stack.md, 'The deadline')"))
         if self.domain_id is not None:
             lines.append(f"ROS domain    {self.domain_id}")
         return "\n".join(lines)
@@ -406,10 +433,18 @@ def fly(stack: StackConfig, progress: Callable[[Status], None] | None = None,
     started = time.monotonic()
     result = (_fly_in_process if stack.in_process else _fly_processes)(stack, configs, progress, started, domain_id)
     result.domain_id = domain_id
+    result.realtime_priority = stack.chain_priority
     return result
 
 
 def _fly_in_process(stack: StackConfig, configs: dict[str, Any], progress: Callable[[Status], None] | None,
+                    started: float, domain_id: int) -> FlightResult:
+    chain = stack.chain_priority
+    with scheduling.realtime_thread(chain) if chain else contextlib.nullcontext():
+        return _fly_nodes_here(stack, configs, progress, started, domain_id)
+
+
+def _fly_nodes_here(stack: StackConfig, configs: dict[str, Any], progress: Callable[[Status], None] | None,
                     started: float, domain_id: int) -> FlightResult:
     rclpy.init(domain_id=domain_id)
     nodes: list[Node] = []
@@ -444,11 +479,14 @@ _PR_SET_PDEATHSIG = 1  # linux/prctl.h
 _LIBC = ctypes.CDLL(None, use_errno=True)
 
 
-def _die_with(launcher_pid: int) -> Callable[[], None]:
+def _die_with(launcher_pid: int, priority: int = 0) -> Callable[[], None]:
     """A ``preexec_fn`` that makes the child die (SIGKILL) with the launcher thread that starts it
     (``prctl(PR_SET_PDEATHSIG)``, Linux; kept across exec, so across the wheels' re-exec too); a
-    child whose launcher died before that took hold exits at once."""
+    child whose launcher died before that took hold exits at once. ``priority`` > 0: the child
+    runs under SCHED_FIFO at that priority (:mod:`ds_mission.scheduling`)."""
     def preexec() -> None:
+        if priority:
+            scheduling.become_realtime(priority)
         _LIBC.prctl(_PR_SET_PDEATHSIG, int(signal.SIGKILL), 0, 0, 0)
         if os.getppid() != launcher_pid:
             os._exit(1)
@@ -460,13 +498,17 @@ def how_it_ended(code: int) -> str:
     return f"signal {-code}" if code < 0 else f"exit code {code}"
 
 
+REALTIME_CHAIN = (SIM, OBSERVATION, POLICY)  # the nodes a decision's deadline waits on
+
+
 class ProcessGroup:
     """The stack's node processes, each in a session of its own (a terminal's Ctrl-C reaches the
     launcher only, which stops them in order) and killed by the kernel when the launcher dies; in
     ROS domain ``domain_id`` (``None``: the inherited environment's). Stops them with SIGINT, then
     SIGTERM, then SIGKILL."""
 
-    def __init__(self, stack: StackConfig, configs: dict[str, Any], domain_id: int | None = None) -> None:
+    def __init__(self, stack: StackConfig, configs: dict[str, Any], domain_id: int | None = None,
+                 chain_priority: int = 0) -> None:
         self.log_dir = stack.out / "logs"
         self.log_dir.mkdir(parents=True, exist_ok=True)
         self.procs: dict[str, subprocess.Popen] = {}
@@ -480,7 +522,7 @@ class ProcessGroup:
             self.procs[role] = subprocess.Popen(
                 [sys.executable, "-m", MODULES[role], *config_arguments(configs[role])],
                 stdout=log, stderr=subprocess.STDOUT, env=env, start_new_session=True,
-                preexec_fn=_die_with(os.getpid()))
+                preexec_fn=_die_with(os.getpid(), chain_priority if role in REALTIME_CHAIN else 0))
             log.close()
 
     def died(self) -> dict[str, int]:
@@ -543,7 +585,7 @@ def _repair_bag(stack: StackConfig) -> str:
 
 def _fly_processes(stack: StackConfig, configs: dict[str, Any], progress: Callable[[Status], None] | None,
                    started: float, domain_id: int) -> FlightResult:
-    group = ProcessGroup(stack, configs, domain_id)
+    group = ProcessGroup(stack, configs, domain_id, stack.chain_priority)
     reason = INTERRUPTED_REASON
     rclpy.init(domain_id=domain_id)
     try:

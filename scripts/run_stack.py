@@ -80,6 +80,9 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
     t.add_argument("--answer-timeout", type=float, default=5.0, help="lockstep: s wall clock to wait for an action")
     t.add_argument("--failsafe-timeout", type=float, default=0.3, help="s sim time without action -> fallback law")
     t.add_argument("--flight-timeout", type=float, default=900.0, help="s wall clock for the whole flight")
+    t.add_argument("--realtime-priority", type=int, default=40,
+                   help="realtime mode: SCHED_FIFO priority of simulator, observation builder and policy where "
+                        "permitted (0: normal scheduling; docs/ros-stack.md)")
     v = p.add_argument_group("watching, swapping, hardware in the loop (docs/hil.md)")
     v.add_argument("--live", action="store_true", help="serve the flight to Foxglove on ws://127.0.0.1:PORT")
     v.add_argument("--live-port", type=int, default=8765)
@@ -115,7 +118,7 @@ def stack_config(args: argparse.Namespace) -> StackConfig:
                        answer_timeout=args.answer_timeout, failsafe_timeout=args.failsafe_timeout,
                        flight_timeout=args.flight_timeout, domain_id=run_domain_id()[0],
                        start_timeout=args.wait_for, without=tuple(args.without), live=args.live,
-                       live_port=args.live_port, swaps=tuple(args.swap_at))
+                       live_port=args.live_port, swaps=tuple(args.swap_at), realtime_priority=args.realtime_priority)
 
 
 class Progress:

@@ -153,6 +153,7 @@ def refusal(name: str, argv: list[str], capsys) -> str:
     (["--options", "[1]"], "--options: must be a JSON object"),
     (["--options", '{"bogus": 1}'], "unknown reset options ['bogus']"),
     (["--policy", "/nonexistent/p.pt"], "does not exist"),
+    (["--realtime-priority", "150"], "SCHED_FIFO priority in 0..99"),
 ])
 def test_mission_and_policy_are_checked_before_anything_starts(tmp_path, policy, capsys, args, reason):
     argv = ["--policy", str(policy), *args] if "--policy" not in args else args
