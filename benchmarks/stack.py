@@ -10,10 +10,12 @@ latency through DDS (across processes and in one process), deadline misses in re
     OMP_NUM_THREADS=1 python benchmarks/stack.py --realtime-only --busy-loops 2 --realtime-priority 0
     python benchmarks/stack.py --policy runs/e1/best.pt --json out/stack_bench.json
 
-Without --policy it flies the shipped policy if there is one, else the PPO trainer's policy
-module with its initial weights (the training architecture: the inference cost of a trained
-policy; the stack's cost does not depend on the weights). Every flight is the same seed-3 glide from 200 m, which no
-policy ends early (a timeout after --decisions decisions).
+Without --policy every flight is flown by the PPO trainer's policy module with its initial
+weights: the shipped policy's architecture (normaliser + 128x128 tanh MLP), so the same inference
+cost, and a gentle wings-level glide. The stack's cost does not depend on the weights, and the
+glide lasts: every flight is the same seed-3 mission from 200 m with its target 20 km away, which
+it neither reaches nor crashes before the timeout after --decisions decisions (the shipped policy
+reaches a 512 m target after ~700 decisions and is not made for a 20 km one: it crashes).
 """
 
 from __future__ import annotations
@@ -36,13 +38,13 @@ from ds_mission.stack import StackConfig, fly
 from ds_policy.stand_in import export_untrained
 from ds_msgs_py.node_tools import config_arguments, config_overrides, make_executor, spin_until
 from ds_msgs_py.topics import SIM, Observation, pack_observation, to_stamp
-from ds_policy.policy_file import POLICY_DIR, load_policy
+from ds_policy.policy_file import load_policy
 from ds_policy.policy_node import PolicyConfig, PolicyNode
 from ds_sim.config import make_config
 from ds_sim.env import DynamicSoaringEnv
 
 MISSION = {"state": {"z": 200.0}}  # reset options
-FAR_TARGET = {"target_distance": 20_000.0}  # m: the shipped policy soars toward it for 2000 decisions
+FAR_TARGET = {"target_distance": 20_000.0}  # m: out of reach of a 2000-decision glide
 
 
 def percentiles(seconds: list[float] | np.ndarray) -> dict[str, float]:
@@ -174,12 +176,7 @@ def main(argv: list[str] | None = None) -> int:
     if args.quick:
         args.decisions, args.realtime_decisions, args.realtime_runs, args.samples, args.repeat = 300, 100, 1, 500, 1
     out = Path(tempfile.mkdtemp(prefix="ds_stack_bench_"))
-    if args.policy:
-        policy = args.policy
-    elif (POLICY_DIR / "default.pt").exists():
-        policy = str(POLICY_DIR / "default.pt")
-    else:
-        policy = str(export_untrained(out / "untrained_ppo.pt"))
+    policy = args.policy or str(export_untrained(out / "untrained_ppo.pt"))
     print(f"policy {policy}; flights of {args.decisions} decisions; runs in {out}", flush=True)
     figures: dict = {"policy": policy, "command": " ".join(["benchmarks/stack.py", *(argv or sys.argv[1:])])}
     if not args.realtime_only:

@@ -142,7 +142,7 @@ class StackDriver:
     def __enter__(self) -> "StackDriver":
         self.run_domain = os.environ.get("ROS_DOMAIN_ID")
         os.environ["ROS_DOMAIN_ID"] = fresh_domain()  # the nodes inherit it, rclpy.init reads it
-        self.group = ProcessGroup(self.stack, node_configs(self.stack))
+        self.group = ProcessGroup(self.stack, node_configs(self.stack), chain_priority=self.stack.chain_priority)
         rclpy.init()
         self.monitor = Monitor(None, self.stack.record)
         self.executor = make_executor()

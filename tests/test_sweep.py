@@ -28,9 +28,24 @@ def test_two_trial_sweep_writes_the_table_resumes_and_reports_a_failure(tmp_path
     assert "| E1 | 1 |" in report and "broken" in report and (out / "curves_mine.png").stat().st_size > 0
     done = {name: (out / "mine" / name / "seed1" / "result.json").stat().st_mtime_ns for name in ("E1", "E2")}
     capsys.readouterr()
-    assert main(argv) == 1
+    published = tmp_path / "docs"
+    assert main([*argv, "--publish", str(published)]) == 1
     assert "3 trials: 2 done before, 1 to run" in capsys.readouterr().out
     assert done == {name: (out / "mine" / name / "seed1" / "result.json").stat().st_mtime_ns for name in done}
+    copied = json.loads((published / "ablations.json").read_text())["studies"]["mine"]
+    assert copied["E1"]["policy_files"] == ["policies/mine/E1/seed1.pt"] and copied["broken"]["policy_files"] == [None]
+    assert (published / "policies/mine/E1/seed1.pt").stat().st_size > 0 and (published / "curves_mine.png").exists()
+    assert "| E1 | 1 |" in (published / "report.md").read_text()
+
+
+def test_seed_counts_per_configuration_and_seed_major_order(tmp_path):
+    from ds_mission.analysis.sweep import parse_seeds_of, plan
+
+    _, configs = load_study("obs")
+    trials = plan("obs", configs, 2, "ppo", 5, 10, tmp_path, parse_seeds_of(["E1=3", "E0'=3"], configs))
+    assert len(trials) == 7 * 2 + 2 and [t.seed for t in trials[:7]] == [1] * 7
+    assert sorted((t.config, t.seed) for t in trials if t.seed == 3) == [("E0'", 3), ("E1", 3)]
+    assert all(t.overrides == tuple(configs[t.config][1]) for t in trials)
 
 
 def test_studies_and_bad_study_files(tmp_path, capsys):

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import csv
 import json
+import shutil
 from pathlib import Path
 from typing import Any
 
@@ -37,6 +38,21 @@ ORDERINGS = [
     ("reward", "Rwd.1 is the best reward", lambda m: _best(m) == "rwd1"),
     ("arch", "512x512x512 is the best network", lambda m: _best(m) == "512x512x512"),
 ]
+
+
+# What a reader of each table must know beside the budget.
+NOTES = {
+    "obs": "Every configuration is the profile with `env.observation_set` set; the reward is Rwd.1 at the "
+           "project's weights (xi_edot = 0.02, xi_v = 0.05), the network 128x128.",
+    "reward": "Every configuration sets `env.reward` and `env.xi_edot=5`: at the project's xi_edot = 0.02 the "
+              "harvest term of Rwd.1 is ~1/270 of the progress term on real flights (`python scripts/reward_terms.py`, "
+              "docs/training.md), so Rwd.1 would be nearly Rwd.2; at 5 both matter about equally. Rwd.1 at "
+              "xi_edot = 0.02 is the observation study's E1 row (the same configuration).",
+    "arch": "Actor and critic both get the hidden sizes named (the paper's 512x512x512/1024x1024x1024 has a "
+            "wider critic: not run here, where a fixed CPU budget would give it a fraction of the updates). "
+            "128x128 is the profile's own size, as in the observation study's E1.",
+}
+PUBLISHED_POLICY_BYTES = 2_500_000  # policy files larger than this are not copied into the docs
 
 
 def _best(means: dict[str, float]) -> str | None:
@@ -92,13 +108,17 @@ def report_text(data: dict[str, Any]) -> str:
              "are at the budget stated per study.", ""]
     for study, table in data["studies"].items():
         budget = data["budget"].get(study, {})
+        seeds = max(len(r["seeds"]) for r in table.values())
+        more = " ".join(f'--seeds-of "{name}={len(r["seeds"])}"' for name, r in table.items() if len(r["seeds"]) != seeds)
+        clock = "CPU-minutes (the trial process's CPU time)" if budget.get("clock") == "cpu" else "minutes"
         lines += [f"## {study}", "",
-                  f"Budget: {budget.get('minutes_per_trial')} min of `{budget.get('profile')}` training per trial, "
+                  f"Budget: {budget.get('minutes_per_trial')} {clock} of `{budget.get('profile')}` "
+                  f"({budget.get('algorithm', 'ppo').upper()}) training per trial, one torch thread, "
                   f"{budget.get('trials_at_a_time')} trials at a time; "
                   f"{budget.get('test_episodes_per_snapshot')} test missions per snapshot.", "",
-                  f"Command: `python -m ds_mission.sweep --study {study} --seeds "
-                  f"{max(len(r['seeds']) for r in table.values())} --budget-minutes {budget.get('minutes_per_trial')} "
-                  f"--profile {budget.get('profile')} --out DIR`", "",
+                  *([NOTES[study], ""] if study in NOTES else []),
+                  f"Command: `python -m ds_mission.sweep --study {study} --seeds {seeds}{' ' + more if more else ''} "
+                  f"--budget-minutes {budget.get('minutes_per_trial')} --profile {budget.get('profile')} --out DIR`", "",
                   "| configuration | seeds | Training SR (ours) | Training SR (paper) | Test SR (ours) | Test SR (paper) | failed |",
                   "|---|---|---|---|---|---|---|"]
         means: dict[str, float] = {}
@@ -110,12 +130,46 @@ def report_text(data: dict[str, Any]) -> str:
                 means[name] = float(np.mean(ok))
             lines.append(f"| {name} | {len(row['seeds'])} | {_mean_std(row['training_sr'])} | {paper[0]} | "
                          f"{_mean_std(row['test_sr'])} | {paper[1]} | {'; '.join(failed) or '-'} |")
+        not_run = [name for name in PAPER.get(study, {}) if name not in table]
+        for name in not_run:
+            paper = PAPER[study][name]
+            lines.append(f"| {name} | 0 (not run) | - | {paper[0]} | - | {paper[1]} | - |")
         lines += ["", "The paper's orderings at this budget:", ""]
         for s, statement, holds in ORDERINGS:
             if s == study:
                 lines.append(f"- {statement}: {'holds' if holds(means) else 'does not hold'}")
         lines += ["", f"![training curves](curves_{study}.png)", ""]
     return "\n".join(lines)
+
+
+def publish(out: Path, dest: Path) -> Path:
+    """Copy the tables (``ablations.json``, ``report.md``, ``curves_*.png``) from a sweep's ``out``
+    to ``dest`` with each trial's final snapshot policy file (up to ``PUBLISHED_POLICY_BYTES``,
+    as ``policies/<study>/<config>/seed<k>.pt``); ``policy_files`` in the copied JSON then name
+    the published file (or say it was left out for its size). Returns ``dest``."""
+    dest.mkdir(parents=True, exist_ok=True)
+    data = json.loads((out / "ablations.json").read_text())
+    for study, table in data["studies"].items():
+        for name, row in table.items():
+            published = []
+            for seed, files in zip(row["seeds"], row["policy_files"]):
+                if not files:
+                    published.append(None)
+                    continue
+                source = Path(files[-1])
+                if source.stat().st_size > PUBLISHED_POLICY_BYTES:
+                    published.append(f"not published ({source.stat().st_size / 1e6:.1f} MB): {source.name} of the trial")
+                    continue
+                target = dest / "policies" / study / name.replace("/", "-") / f"seed{seed}.pt"
+                target.parent.mkdir(parents=True, exist_ok=True)
+                shutil.copyfile(source, target)
+                published.append(str(target.relative_to(dest)))
+            row["policy_files"] = published
+    (dest / "ablations.json").write_text(json.dumps(data, indent=1))
+    (dest / "report.md").write_text(report_text(data))
+    for figure in out.glob("curves_*.png"):
+        shutil.copyfile(figure, dest / figure.name)
+    return dest
 
 
 def _curve(run_dir: Path) -> tuple[np.ndarray, np.ndarray]:

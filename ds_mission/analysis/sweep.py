@@ -18,7 +18,9 @@ locally with ``--workers`` CPUs on the loopback address; with one, the sweep joi
 unchanged. Progress: a line per finished trial, and a tqdm bar over the trials when stderr is a
 terminal. ``FILE`` is a JSON or YAML list of ``{"name": ..., "overrides": [...], "profile": ...}``
 (profile optional), a user's own study with no code. ``ablation_report`` turns the results into
-``ablations.json``, ``report.md`` and training-curve figures.
+``ablations.json``, ``report.md`` and training-curve figures; ``--publish DIR`` copies those and
+each trial's final snapshot policy (small files only) to ``DIR`` (the repository's
+``docs/results/ablations``).
 """
 
 from __future__ import annotations
@@ -189,12 +191,14 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
     parser.add_argument("--episodes", type=int, default=1000, help="test missions per snapshot")
     parser.add_argument("--workers", type=int, default=2, help="local Ray CPUs (trials at a time)")
     parser.add_argument("--address", default=None, help="an existing Ray cluster to join")
-    parser.add_argument("--out", type=Path, required=True)
+    parser.add_argument("--out", type=Path, required=True, help="trial run directories and the tables")
+    parser.add_argument("--publish", type=Path, default=None,
+                        help="also copy the tables and each trial's final policy file here (e.g. docs/results/ablations)")
     return parser.parse_args(argv)
 
 
 def main(argv: list[str] | None = None) -> int:
-    from ds_mission.analysis.ablation_report import write_ablations
+    from ds_mission.analysis.ablation_report import publish, write_ablations
 
     args = parse_args(argv)
     try:
@@ -207,9 +211,12 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     trials = plan(study, configs, args.seeds, args.profile, args.budget_minutes, args.episodes, args.out, seeds_of)
     results = run_sweep(trials, args.workers, args.address)
-    budget = {"minutes_per_trial": args.budget_minutes, "profile": args.profile, "trials_at_a_time": args.workers,
+    budget = {"minutes_per_trial": args.budget_minutes, "clock": "cpu", "profile": args.profile,
+              "algorithm": PROFILES[args.profile].algorithm, "trials_at_a_time": args.workers,
               "test_episodes_per_snapshot": args.episodes, "address": args.address}
     path = write_ablations(args.out, study, results, budget)
+    if args.publish is not None:
+        print(f"tables and final-snapshot policies copied to {publish(args.out, args.publish)}", flush=True)
     failed = sum(r["status"] != "ok" for r in results)
     print(f"{len(results)} trials, {failed} failed; table in {path}", flush=True)
     return 0 if failed == 0 else 1
