@@ -8,7 +8,8 @@ then the distribution of each hop's arrival after the simulator sent the state.
 
 Hops: simulator publishes /ds/state_vector -> observation builder receives it -> publishes
 /ds/observation -> policy receives it -> publishes /ds/action -> simulator receives it (the
-deadline: one step, 14.75 ms at RTF 1). The flight is benchmarks/stack.py's (mission and policy).
+deadline: one step, 14.75 ms at RTF 1); then each node's garbage collections during the flight.
+The flight is benchmarks/stack.py's (mission and policy).
 """
 
 from __future__ import annotations
@@ -78,6 +79,11 @@ def main(argv: list[str] | None = None) -> int:
         print(f"  {label:36s} median {np.median(at):6.2f}  p99 {np.percentile(at, 99):6.2f}  max {at.max():6.2f}"
               f"   (this hop: median {np.median(step):5.2f}, p99 {np.percentile(step, 99):6.2f}, max {step.max():6.2f})")
         previous = at
+    for path in sorted(trace.glob("*.gc")):
+        pauses = np.array([seconds for _, seconds in json.loads(path.read_text())]) * 1e3
+        node = path.stem.rsplit("_", 1)[0]
+        print(f"  garbage collections in {node:18s} {pauses.size:5d}" + (
+            f", longest {pauses.max():6.2f} ms, {int((pauses > 1).sum())} over 1 ms" if pauses.size else ""))
     return 0
 
 

@@ -1,9 +1,11 @@
 """Latency probe, loaded by every node process that benchmarks/latency_trace.py starts (it puts
 this directory on PYTHONPATH): timestamps (CLOCK_MONOTONIC, shared by all processes) each publish
 and each receipt of the decision chain's topics and writes them to $DS_LATENCY_TRACE_DIR when the
-process exits. Nothing here changes what a node does."""
+process exits, with the duration of every garbage collection after the node froze its start-up
+objects. Nothing here changes what a node does."""
 
 import atexit
+import gc
 import json
 import os
 import sys
@@ -13,6 +15,15 @@ os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")  # as ds_msg
 
 TOPICS = {"/ds/state_vector", "/ds/observation", "/ds/action"}
 _events: list = []
+_collections: list = []  # (generation, seconds) of each collection after the node froze its start-up objects
+_started = [0.0]
+
+
+def _on_collection(phase, info):
+    if phase == "start":
+        _started[0] = time.perf_counter()
+    elif gc.get_freeze_count() > 0:
+        _collections.append((info["generation"], time.perf_counter() - _started[0]))
 
 
 def _key(topic, msg):
@@ -49,12 +60,15 @@ def _install():
 
 def _dump():
     folder = os.environ.get("DS_LATENCY_TRACE_DIR")
-    if folder and _events:
+    if folder and (_events or _collections):
         name = os.path.basename(sys.argv[0]).removesuffix(".py")
         with open(os.path.join(folder, f"{name}_{os.getpid()}.json"), "w") as f:
             json.dump(_events, f)
+        with open(os.path.join(folder, f"{name}_{os.getpid()}.gc"), "w") as f:
+            json.dump(_collections, f)
 
 
 if os.environ.get("DS_LATENCY_TRACE_DIR"):
     _install()
+    gc.callbacks.append(_on_collection)
     atexit.register(_dump)
