@@ -9,7 +9,9 @@ then the distribution of each hop's arrival after the simulator sent the state.
 Hops: simulator publishes /ds/state_vector -> observation builder receives it -> publishes
 /ds/observation -> policy receives it -> publishes /ds/action -> simulator receives it (the
 deadline: one step, 14.75 ms at RTF 1); then each node's garbage collections during the flight.
-The flight is benchmarks/stack.py's (mission and policy).
+The flight is benchmarks/stack.py's (mission and policy). The probe costs time itself (a Python
+wrapper per message, and its growing event list is what the collector then scans): its figures
+are an upper bound of the unprobed stack's (benchmarks/stack.py counts the misses without it).
 """
 
 from __future__ import annotations
