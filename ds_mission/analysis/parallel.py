@@ -156,6 +156,8 @@ def _start_ray(workers: int, address: str | None = None) -> Any:
         if address is not None:
             ray.init(address=address, runtime_env=runtime_env, logging_level="ERROR")
         else:
-            ray.init(include_dashboard=False, num_cpus=workers, _node_ip_address="127.0.0.1",
+            # address="local": a new instance of this process's own, never another sweep's cluster
+            # found through /tmp/ray (it would die with that sweep)
+            ray.init(address="local", include_dashboard=False, num_cpus=workers, _node_ip_address="127.0.0.1",
                      runtime_env=runtime_env, logging_level="ERROR")
     return ray
