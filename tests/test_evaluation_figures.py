@@ -155,7 +155,7 @@ def test_every_suite_runs_and_report_quotes_paper(tmp_path):
     for claim in ("97.3 %", "> 96 %", "87 m", "sigma = 0.1", "Fig. S2-1", "Fig. 4 A-C", "Fig. S4-2"):
         assert claim in md
     assert "one policy: no spread" in md and "+- 0.0 %" not in md  # a single policy has no spread
-    assert "reference card" in md and "no G1 policy" in md  # the 16 m/s has its source; the G1 half is missing
+    assert "reference card" in md and "ablations/report.md" in md  # the 16 m/s has its source; the G1 half: the ablations
     assert "over the successful flights with a t*" in md
     phases = results["phases"]
     assert len(phases["scenarios"]) == 5 and phases["sir_with_t_star"]["trials"] == phases["with_t_star"]["count"]

@@ -64,3 +64,18 @@ def test_local_ray_stays_on_loopback():
 
     ray = _start_ray(2)
     assert ray.get_runtime_context().gcs_address.startswith("127.0.0.1:")
+
+
+def test_wind_direction_section_from_published_e1_and_g1_policies(tmp_path):
+    from ds_mission.analysis import wind_direction_ablation as wd
+    from ds_policy.stand_in import export_untrained
+    from ds_sim.config import make_config
+
+    policies = {name: [export_untrained(tmp_path / f"{name}.pt", config=make_config(observation_set=name))]
+                for name in wd.CONFIGS}
+    table = wd.wind_direction_table(policies, episodes=4)
+    assert set(table) == {"E1", "G1"} and table["G1"]["psi_w_deg"][0] == -90.0
+    assert len(table["E1"]["success_rate"]) == 1 and len(table["E1"]["success_rate"][0]) == 7
+    assert wd.wind_direction_figure(table, tmp_path / "wd.png").stat().st_size > 0
+    lines = wd.report_lines(table)
+    assert lines[0] == "## Wind direction (Fig. S1-2 B)" and any(line.startswith("| G1 |") for line in lines)

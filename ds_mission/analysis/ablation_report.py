@@ -18,6 +18,8 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
+from ds_mission.analysis import wind_direction_ablation  # noqa: E402
+
 # The paper's (Training SR, Test SR) in %, mean and std over five seeds; None where it gives none.
 PAPER: dict[str, dict[str, tuple[str, str]]] = {
     "obs": {"E1": ("95.5 +- 0.7", "97.3 +- 0.8"), "E2": ("93.8 +- 1.1", "92.3 +- 1.8"),
@@ -142,11 +144,14 @@ def report_text(data: dict[str, Any]) -> str:
     return "\n".join(lines)
 
 
-def publish(out: Path, dest: Path) -> Path:
+def publish(out: Path, dest: Path, wind_direction_episodes: int = 200) -> Path:
     """Copy the tables (``ablations.json``, ``report.md``, ``curves_*.png``) from a sweep's ``out``
     to ``dest`` with each trial's final snapshot policy file (up to ``PUBLISHED_POLICY_BYTES``,
     as ``policies/<study>/<config>/seed<k>.pt``); ``policy_files`` in the copied JSON then name
-    the published file (or say it was left out for its size). Returns ``dest``."""
+    the published file (or say it was left out for its size). With the observation study's E1
+    and G1 policies there, also Fig. S1-2 B (:mod:`ds_mission.analysis.wind_direction_ablation`,
+    ``wind_direction_episodes`` per direction; kept from an earlier publish of the same files).
+    Returns ``dest``."""
     dest.mkdir(parents=True, exist_ok=True)
     data = json.loads((out / "ablations.json").read_text())
     for study, table in data["studies"].items():
@@ -166,10 +171,31 @@ def publish(out: Path, dest: Path) -> Path:
                 published.append(str(target.relative_to(dest)))
             row["policy_files"] = published
     (dest / "ablations.json").write_text(json.dumps(data, indent=1))
-    (dest / "report.md").write_text(report_text(data))
+    text = report_text(data)
+    obs = data["studies"].get("obs", {})
+    policies = {name: [dest / f for f in obs[name]["policy_files"] if f and f.startswith("policies/")]
+                for name in wind_direction_ablation.CONFIGS if name in obs}
+    if policies and all(policies.values()):
+        text += "\n" + "\n".join(_wind_direction(dest, policies, wind_direction_episodes))
+    (dest / "report.md").write_text(text)
     for figure in out.glob("curves_*.png"):
         shutil.copyfile(figure, dest / figure.name)
     return dest
+
+
+def _wind_direction(dest: Path, policies: dict[str, list[Path]], episodes: int) -> list[str]:
+    """Fig. S1-2 B of the published policies (re-evaluated only when the files or counts changed)."""
+    cache = dest / "wind_direction.json"
+    files = {name: [str(f.relative_to(dest)) for f in fs] for name, fs in policies.items()}
+    table = json.loads(cache.read_text()) if cache.exists() else None
+    if table is None or {n: r["files"] for n, r in table.items()} != files or any(
+            r["episodes_per_direction"] != episodes for r in table.values()):
+        table = wind_direction_ablation.wind_direction_table(policies, episodes)
+        for name, row in table.items():
+            row["files"] = files[name]
+        cache.write_text(json.dumps(table, indent=1))
+    wind_direction_ablation.wind_direction_figure(table, dest / "wind_direction.png")
+    return wind_direction_ablation.report_lines(table)
 
 
 def _curve(run_dir: Path) -> tuple[np.ndarray, np.ndarray]:

@@ -178,7 +178,7 @@ def _generalization(n: dict[str, Any]) -> list[str]:
     rows.append(("SR by noise sigma", PAPER["noise"],
                  "; ".join(f"{s:g}: {_pct(r, 0)}" for s, r in zip(noise["x_values"], noise["success_rate"]))))
     wd = n["wind_direction"]["curve"]
-    rows.append(("SR by psi_w (E1 policy; the G1 half of Fig. S1-2 is not run: no G1 policy yet)",
+    rows.append(("SR by psi_w (this policy; E1 against G1: ablations/report.md)",
                  PAPER["wind_direction"],
                  "; ".join(f"{p:g} deg: {_pct(r, 0)}" for p, r in zip(wd["x_values"], wd["success_rate"]))))
     env = n["envelope"]["w_ref"]
@@ -199,9 +199,9 @@ def _generalization(n: dict[str, Any]) -> list[str]:
             "target) of a few episodes per condition. The paper's Fig. 4 A/C flight has speed and shear varying "
             "together; `ds_sim.config.WindModulation` modulates one parameter per layer, so "
             "`generalization_wind_examples.png` flies each modulated layer on its own over the map of H(p). "
-            "Fig. S1-2 B (a geocentric G1 policy against psi_w) is not run: no G1 policy exists yet; the "
-            "observation ablation sweep (`python -m ds_mission.sweep --study obs`) will train one, and the "
-            "wind-direction sweep of this suite then gives that half.", ""] + \
+            "Fig. S1-2 B (a geocentric G1 policy against psi_w, beside egocentric E1 ones) is in "
+            "`ablations/report.md`, with the observation study's policies (`python -m ds_mission.sweep "
+            "--study obs ... --publish docs/results/ablations`).", ""] + \
         _table(rows) + _figures(n["figures"])
 
 
