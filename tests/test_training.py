@@ -98,6 +98,19 @@ def test_overrides_are_typed_and_checked():
         apply_overrides(cfg, ["ppo.learning_rat=1"])
     with pytest.raises(ValueError, match="name=value"):
         apply_overrides(cfg, ["ppo.learning_rate"])
+    with pytest.raises(ValueError, match="budget_clock must be wall or cpu"):
+        apply_overrides(cfg, ["budget_clock=gpu"])
+    with pytest.raises(ValueError, match="algorithm must be ppo or sac"):
+        apply_overrides(cfg, ["algorithm=td3"])
+
+
+def test_a_cpu_budget_ends_the_run_by_cpu_time(tmp_path):
+    """budget_clock=cpu: the run stops once its process used budget_minutes of CPU (0.01 min here,
+    well before total_steps); the summary reports both clocks."""
+    assert _run(tmp_path, "cpu", "total_steps=100000000", "budget_minutes=0.01", "budget_clock=cpu",
+                "eval_every_steps=100000000", "env.max_decisions=40") == 0
+    summary = json.loads((tmp_path / "cpu" / "summary.json").read_text())
+    assert summary["steps"] < 100_000_000 and summary["cpu_minutes"] >= 0.01
 
 
 def _run(tmp_path, name, *overrides, resume=False, algorithm_profile="tiny"):
