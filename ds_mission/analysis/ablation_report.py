@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import csv
 import json
+from collections import Counter
 import shutil
 from pathlib import Path
 from typing import Any
@@ -107,10 +108,12 @@ def report_text(data: dict[str, Any]) -> str:
              "Test SR: the mean over each trial's fixed late snapshots of 1000 (or the stated number of) "
              "missions of the paper's test distribution, then mean +- std (ddof 1) over seeds; Training SR as "
              "`docs/training.md` defines it. The paper's numbers are after 2e8 steps of SAC on GPUs; ours "
-             "are at the budget stated per study.", ""]
+             "are at the budget stated per study: minutes of CPU, far from converged, where the spread from seed to "
+             "seed is large. An ordering between two configurations whose means lie within their spreads is not "
+             "resolved at this budget, whichever way the line below reads.", ""]
     for study, table in data["studies"].items():
         budget = data["budget"].get(study, {})
-        seeds = max(len(r["seeds"]) for r in table.values())
+        seeds = Counter(len(r["seeds"]) for r in table.values()).most_common(1)[0][0]
         more = " ".join(f'--seeds-of "{name}={len(r["seeds"])}"' for name, r in table.items() if len(r["seeds"]) != seeds)
         clock = "CPU-minutes (the trial process's CPU time)" if budget.get("clock") == "cpu" else "minutes"
         lines += [f"## {study}", "",
