@@ -21,6 +21,7 @@ import ds_msgs_py  # noqa: F401  (loopback discovery before rclpy loads)
 
 import contextlib
 import ctypes
+import gc
 import json
 import math
 import os
@@ -473,6 +474,7 @@ def _fly_nodes_here(stack: StackConfig, configs: dict[str, Any], progress: Calla
                 closer()
             node.destroy_node()
         rclpy.try_shutdown()
+        gc.unfreeze()  # this process goes on (tests, benchmarks): what the flight froze is collectable again
 
 
 _PR_SET_PDEATHSIG = 1  # linux/prctl.h
