@@ -48,7 +48,15 @@ LATCHED_QOS = QoSProfile(
     history=HistoryPolicy.KEEP_LAST, depth=1,
     reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL,
 )
-"""Mission, status and target: the last message is kept for late subscribers."""
+"""Mission and target: the last message is kept for late subscribers."""
+
+STATUS_QOS = QoSProfile(
+    history=HistoryPolicy.KEEP_LAST, depth=64,
+    reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL,
+)
+"""Status topics: latched like the mission, but each status is an event (a refused swap, the
+failsafe engaging) that the recorder must keep: with depth 1 a reader that lagged on a loaded
+machine saw only the newest of three refusals sent in quick succession. The last 64 are kept."""
 
 # Roles of the stack's nodes (the launcher tells each node which roles are present).
 SIM, OBSERVATION, POLICY, MISSION, RECORDER = "sim", "observation", "policy", "mission", "recorder"
@@ -101,7 +109,7 @@ TOPICS: dict[str, TopicSpec] = _topics(
               "wind at the bird (m/s, world)"),
     TopicSpec("/ds/wind_gradient", Vector3Stamped, STREAM_QOS, SIM, (OBSERVATION, RECORDER),
               "dW/dz (1/s, world); its norm is the shear sigma"),
-    TopicSpec("/ds/sim_status", DiagnosticStatus, LATCHED_QOS, SIM, (MISSION, RECORDER),
+    TopicSpec("/ds/sim_status", DiagnosticStatus, STATUS_QOS, SIM, (MISSION, RECORDER),
               "simulator phase, autopilot (policy|failsafe), deadline misses, end reason"),
     TopicSpec("/ds/observation", JointState, STREAM_QOS, OBSERVATION, (POLICY, RECORDER),
               "scaled observation: name = features, position = values; stamp = the decision's time"),
@@ -109,7 +117,7 @@ TOPICS: dict[str, TopicSpec] = _topics(
               "x = bank phi (rad), y = C_L; stamp = the observation's"),
     TopicSpec("/ds/policy_latency", Vector3Stamped, STREAM_QOS, POLICY, (RECORDER,),
               "x = inference (s), y = observation receipt to action publish (s); stamp = the observation's"),
-    TopicSpec("/ds/policy_status", DiagnosticStatus, LATCHED_QOS, POLICY, (RECORDER,),
+    TopicSpec("/ds/policy_status", DiagnosticStatus, STATUS_QOS, POLICY, (RECORDER,),
               "loaded policy, swaps, refusals and their reasons"),
     TopicSpec("/ds/mission", String, LATCHED_QOS, MISSION, (SIM, OBSERVATION, RECORDER),
               "mission description (JSON): seed, reset options, env config, target, noise"),
@@ -121,9 +129,9 @@ TOPICS: dict[str, TopicSpec] = _topics(
               "target with its success radius, shear layer z0 +- 2 delta, wind arrow (world)"),
     TopicSpec("/ds/energy", Vector3Stamped, STREAM_QOS, MISSION, (RECORDER,),
               "x = air-relative energy e, y = e_k, z = e_p (J), every decision"),
-    TopicSpec("/ds/mission_status", DiagnosticStatus, LATCHED_QOS, MISSION, (RECORDER,),
+    TopicSpec("/ds/mission_status", DiagnosticStatus, STATUS_QOS, MISSION, (RECORDER,),
               "outcome, episode, time, distance, energy gained, autopilot and reason"),
-    TopicSpec("/ds/recorder_status", DiagnosticStatus, LATCHED_QOS, RECORDER, (),
+    TopicSpec("/ds/recorder_status", DiagnosticStatus, STATUS_QOS, RECORDER, (),
               "bag path and the messages recorded per topic (every flush)"),
 )
 
