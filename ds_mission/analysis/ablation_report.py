@@ -55,7 +55,7 @@ NOTES = {
             "wider critic: not run here, where a fixed CPU budget would give it a fraction of the updates). "
             "128x128 is the profile's own size, as in the observation study's E1.",
 }
-PUBLISHED_POLICY_BYTES = 2_500_000  # policy files larger than this are not copied into the docs
+PUBLISHED_POLICY_BYTES = 1_000_000  # policy files larger than this are not copied into the docs
 
 
 def _best(means: dict[str, float]) -> str | None:
@@ -149,7 +149,7 @@ def report_text(data: dict[str, Any]) -> str:
 
 def publish(out: Path, dest: Path, wind_direction_episodes: int = 200) -> Path:
     """Copy the tables (``ablations.json``, ``report.md``, ``curves_*.png``) from a sweep's ``out``
-    to ``dest`` with each trial's final snapshot policy file (up to ``PUBLISHED_POLICY_BYTES``,
+    to ``dest`` with each trial's final snapshot policy file (up to ``PUBLISHED_POLICY_BYTES``, replacing the study's earlier ones,
     as ``policies/<study>/<config>/seed<k>.pt``); ``policy_files`` in the copied JSON then name
     the published file (or say it was left out for its size). With the observation study's E1
     and G1 policies there, also Fig. S1-2 B (:mod:`ds_mission.analysis.wind_direction_ablation`,
@@ -158,6 +158,7 @@ def publish(out: Path, dest: Path, wind_direction_episodes: int = 200) -> Path:
     dest.mkdir(parents=True, exist_ok=True)
     data = json.loads((out / "ablations.json").read_text())
     for study, table in data["studies"].items():
+        shutil.rmtree(dest / "policies" / study, ignore_errors=True)  # no file of an earlier publish stays
         for name, row in table.items():
             published = []
             for seed, files in zip(row["seeds"], row["policy_files"]):
