@@ -432,15 +432,16 @@ def fly(stack: StackConfig, progress: Callable[[Status], None] | None = None,
     configs = preflight(stack) if configs is None else configs
     domain_id = run_domain_id()[0] if stack.domain_id is None else stack.domain_id
     started = time.monotonic()
-    result = (_fly_in_process if stack.in_process else _fly_processes)(stack, configs, progress, started, domain_id)
+    chain = stack.chain_priority  # asks the kernel: once per flight
+    result = (_fly_in_process if stack.in_process else _fly_processes)(stack, configs, progress, started, domain_id,
+                                                                       chain)
     result.domain_id = domain_id
-    result.realtime_priority = stack.chain_priority
+    result.realtime_priority = chain
     return result
 
 
 def _fly_in_process(stack: StackConfig, configs: dict[str, Any], progress: Callable[[Status], None] | None,
-                    started: float, domain_id: int) -> FlightResult:
-    chain = stack.chain_priority
+                    started: float, domain_id: int, chain: int) -> FlightResult:
     with scheduling.realtime_thread(chain) if chain else contextlib.nullcontext():
         return _fly_nodes_here(stack, configs, progress, started, domain_id)
 
@@ -586,8 +587,8 @@ def _repair_bag(stack: StackConfig) -> str:
 
 
 def _fly_processes(stack: StackConfig, configs: dict[str, Any], progress: Callable[[Status], None] | None,
-                   started: float, domain_id: int) -> FlightResult:
-    group = ProcessGroup(stack, configs, domain_id, stack.chain_priority)
+                   started: float, domain_id: int, chain: int) -> FlightResult:
+    group = ProcessGroup(stack, configs, domain_id, chain)
     reason = INTERRUPTED_REASON
     rclpy.init(domain_id=domain_id)
     try:

@@ -143,8 +143,9 @@ class MessageError(ValueError):
 # --------------------------------------------------------------------------- time
 def to_stamp(seconds: float) -> Time:
     """Simulation seconds -> ``builtin_interfaces/Time`` (rounded to the nanosecond)."""
-    total = int(round(seconds * 1e9))
-    return Time(sec=total // 1_000_000_000, nanosec=total % 1_000_000_000)
+    stamp = Time()
+    set_stamp(stamp, seconds)
+    return stamp
 
 
 def set_stamp(stamp: Time, seconds: float) -> None:

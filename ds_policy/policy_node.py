@@ -118,8 +118,9 @@ class PolicyNode(StackNode):
             if param.name != "policy":
                 return SetParametersResult(successful=False, reason=f"{param.name} is fixed at start-up")
             try:
-                candidate = warmed_up(load_any(str(param.value)))
+                candidate = load_any(str(param.value))
                 self._check_compatible(candidate)
+                warmed_up(candidate)  # only a candidate that will fly
             except PolicyFileError as exc:
                 self.refusals += 1
                 self.last_refusal = str(exc)

@@ -19,7 +19,6 @@ import math
 import ds_msgs_py  # noqa: F401  (loopback discovery before rclpy loads)
 import numpy as np
 import rclpy
-
 from rclpy.serialization import deserialize_message
 from sensor_msgs.msg import JointState
 

@@ -19,7 +19,6 @@ import time
 
 import ds_msgs_py  # noqa: F401  (loopback discovery before rclpy loads)
 import rclpy
-
 from tqdm import tqdm
 
 from ds_mission.bag import BagError, is_finalized, read_bag

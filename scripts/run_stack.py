@@ -80,7 +80,7 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
     t.add_argument("--answer-timeout", type=float, default=5.0, help="lockstep: s wall clock to wait for an action")
     t.add_argument("--failsafe-timeout", type=float, default=0.3, help="s sim time without action -> fallback law")
     t.add_argument("--flight-timeout", type=float, default=900.0, help="s wall clock for the whole flight")
-    t.add_argument("--realtime-priority", type=int, default=40,
+    t.add_argument("--realtime-priority", type=int, default=StackConfig.realtime_priority,
                    help="realtime mode: SCHED_FIFO priority of simulator, observation builder and policy where "
                         "permitted (0: normal scheduling; docs/ros-stack.md)")
     v = p.add_argument_group("watching, swapping, hardware in the loop (docs/hil.md)")

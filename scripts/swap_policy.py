@@ -24,6 +24,7 @@ import rclpy
 
 from rclpy.parameter import Parameter
 from rclpy.parameter_client import AsyncParameterClient
+
 from ds_msgs_py.node_tools import make_executor
 
 ACCEPTED, REFUSED, UNREACHABLE = 0, 1, 2

@@ -8,8 +8,8 @@ from __future__ import annotations
 
 import csv
 import json
-from collections import Counter
 import shutil
+from collections import Counter
 from pathlib import Path
 from typing import Any
 
@@ -116,6 +116,8 @@ def report_text(data: dict[str, Any]) -> str:
         seeds = Counter(len(r["seeds"]) for r in table.values()).most_common(1)[0][0]
         more = " ".join(f'--seeds-of "{name}={len(r["seeds"])}"' for name, r in table.items() if len(r["seeds"]) != seeds)
         clock = "CPU-minutes (the trial process's CPU time)" if budget.get("clock") == "cpu" else "minutes"
+        count = budget.get("test_episodes_per_snapshot", 1000)
+        episodes = f" --episodes {count}" if count != 1000 else ""  # the sweep's default
         lines += [f"## {study}", "",
                   f"Budget: {budget.get('minutes_per_trial')} {clock} of `{budget.get('profile')}` "
                   f"({budget.get('algorithm', 'ppo').upper()}) training per trial, one torch thread, "
@@ -123,7 +125,8 @@ def report_text(data: dict[str, Any]) -> str:
                   f"{budget.get('test_episodes_per_snapshot')} test missions per snapshot.", "",
                   *([NOTES[study], ""] if study in NOTES else []),
                   f"Command: `python -m ds_mission.sweep --study {study} --seeds {seeds}{' ' + more if more else ''} "
-                  f"--budget-minutes {budget.get('minutes_per_trial')} --profile {budget.get('profile')} --out DIR`", "",
+                  f"--budget-minutes {budget.get('minutes_per_trial')} --profile {budget.get('profile')}{episodes} "
+                  "--out DIR`", "",
                   "| configuration | seeds | Training SR (ours) | Training SR (paper) | Test SR (ours) | Test SR (paper) | failed |",
                   "|---|---|---|---|---|---|---|"]
         means: dict[str, float] = {}
