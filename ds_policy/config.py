@@ -31,6 +31,10 @@ class EnvSettings:
     # (scripts/reward_terms.py), at 5.0 about equal
     xi_edot: float = 0.02
     xi_v: float = 0.05
+    # how the observation is normalised (ds_sim.observations) and the std of the Gaussian noise
+    # added to the normalised training observation (a robustness aid; evaluation is noise-free)
+    obs_scaling: str = "magnitude"
+    obs_noise: float = 0.0
 
 
 @dataclass(frozen=True)
@@ -90,6 +94,10 @@ class SACConfig:
     weight_decay: float = 0.0
     max_grad_norm: float = 0.0  # 0: no clipping
     gamma: float = 0.995
+    # a longer horizon from this fraction of the run on (1: never); what lifted the first SAC
+    # policy from 92.6 % to 96.2 % as a second stage
+    long_horizon_from: float = 1.0
+    gamma_long: float = 0.998
     tau: float = 0.005
     target_entropy: float = -2.0
     initial_alpha: float = 0.2
@@ -149,7 +157,26 @@ def _sac_paper() -> TrainConfig:
     )
 
 
+def _sac_default() -> TrainConfig:
+    """The shipped default: the 2-core SAC (below) in one run, gamma 0.995 while the curriculum
+    widens and 0.998 from 40 % of the steps, trained with sigma = 0.1 observation noise."""
+    return TrainConfig(
+        algorithm="sac",
+        total_steps=16_000_000,
+        budget_minutes=175.0,
+        threads=2,
+        env=EnvSettings(num_envs=64, obs_noise=0.1),
+        curriculum=CurriculumConfig(window=300),
+        network=NetworkConfig(actor_hidden=(256, 256), critic_hidden=(256, 256), activation="leaky_relu"),
+        sac=SACConfig(long_horizon_from=0.4),
+        eval_every_steps=1_000_000,
+        checkpoint_every_steps=500_000,
+    )
+
+
 PROFILES: dict[str, TrainConfig] = {
+    # The shipped default policy (SAC), one command.
+    "default": _sac_default(),
     # The CPU-fast default: PPO over 1024 batched envs with weak-wind and edge oversampling.
     "ppo": TrainConfig(),
     # The fast recipe, one run: PPO with gamma 0.995 while the curriculum widens, then gamma 0.999
@@ -205,13 +232,16 @@ def training_env_config(settings: EnvSettings, psi_t_range: tuple[float, float])
         psi_t_edge_fraction=settings.psi_t_edge_fraction,
         psi_t_edge_width=settings.psi_t_edge_width,
         weights=_weights(settings),
+        obs_scaling=settings.obs_scaling,
+        obs_noise=settings.obs_noise,
     )
 
 
 def test_env_config(settings: EnvSettings) -> EnvConfig:
     """The paper's test distribution for the trained observation set and reward."""
     return make_config(observation_set=settings.observation_set, reward=settings.reward,
-                       z_min=settings.z_min, max_decisions=settings.max_decisions, weights=_weights(settings))
+                       z_min=settings.z_min, max_decisions=settings.max_decisions, weights=_weights(settings),
+                       obs_scaling=settings.obs_scaling)
 
 
 def _weights(settings: EnvSettings) -> RewardWeights:

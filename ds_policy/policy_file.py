@@ -194,4 +194,4 @@ def spec_from_metadata(meta: dict) -> ObservationSpec:
     """The :class:`ObservationSpec` a policy file was trained with."""
     obs = meta["observation"]
     return ObservationSpec(meta["observation_set"], tuple(obs["features"]), tuple(float(s) for s in obs["scales"]),
-                           float(obs.get("clip", 10.0)))
+                           float(obs.get("clip", 10.0)), str(obs.get("scaling", "reference")))

@@ -71,15 +71,25 @@ class SACAgent:
         self.q1, self.q2 = QCritic(obs_size, net).to(self.device), QCritic(obs_size, net).to(self.device)
         self.q1_target, self.q2_target = copy.deepcopy(self.q1), copy.deepcopy(self.q2)
         self.log_alpha = torch.tensor(float(np.log(c.initial_alpha)), requires_grad=True, device=self.device)
-        self.actor_opt = torch.optim.Adam(self.actor.parameters(), lr=c.learning_rate, weight_decay=c.weight_decay)
+        # foreach: one kernel per operation over all tensors, not one per tensor (fewer Python calls)
+        self.actor_opt = torch.optim.Adam(self.actor.parameters(), lr=c.learning_rate, weight_decay=c.weight_decay,
+                                          foreach=True)
         self.critic_opt = torch.optim.Adam([*self.q1.parameters(), *self.q2.parameters()], lr=c.learning_rate,
-                                           weight_decay=c.weight_decay)
+                                           weight_decay=c.weight_decay, foreach=True)
         self.alpha_opt = torch.optim.Adam([self.log_alpha], lr=c.learning_rate)
+        self._online = [*self.q1.parameters(), *self.q2.parameters()]
+        self._target = [*self.q1_target.parameters(), *self.q2_target.parameters()]
+        self.gamma = c.gamma
         self.normalizer = RunningNormalizer(obs_size)  # identity: SAC sees the env's scaled observations
 
     @property
     def alpha(self) -> torch.Tensor:
         return self.log_alpha.exp()
+
+    def set_horizon(self, fraction_done: float) -> float:
+        """gamma at this point of the run: ``gamma``, then ``gamma_long`` from ``long_horizon_from``."""
+        self.gamma = self.cfg.gamma_long if fraction_done >= self.cfg.long_horizon_from else self.cfg.gamma
+        return self.gamma
 
     def _clip(self, params: Any) -> None:
         if self.cfg.max_grad_norm > 0:
@@ -91,7 +101,7 @@ class SACAgent:
         with torch.no_grad():
             next_action, next_log_prob = self.actor.sample(batch["next_obs"])
             target = sac_target(batch["rewards"], batch["dones"], self.q1_target(batch["next_obs"], next_action),
-                                self.q2_target(batch["next_obs"], next_action), next_log_prob, alpha, c.gamma)
+                                self.q2_target(batch["next_obs"], next_action), next_log_prob, alpha, self.gamma)
         q1, q2 = self.q1(batch["obs"], batch["actions"]), self.q2(batch["obs"], batch["actions"])
         critic_loss = 0.5 * ((q1 - target).pow(2).mean() + (q2 - target).pow(2).mean())
         self.critic_opt.zero_grad()
@@ -112,10 +122,8 @@ class SACAgent:
         alpha_loss.backward()
         self.alpha_opt.step()
 
-        with torch.no_grad():
-            for net, target_net in ((self.q1, self.q1_target), (self.q2, self.q2_target)):
-                for p, tp in zip(net.parameters(), target_net.parameters()):
-                    tp.mul_(1.0 - c.tau).add_(c.tau * p)
+        with torch.no_grad():  # Polyak averaging: target <- target + tau (online - target)
+            torch._foreach_lerp_(self._target, self._online, c.tau)
         return {"critic_loss": critic_loss.item(), "actor_loss": actor_loss.item(), "alpha": alpha.item(),
                 "entropy": -log_prob.mean().item()}
 
@@ -184,6 +192,7 @@ def train_sac(cfg: TrainConfig, run: TrainingRun, resume: dict[str, Any] | None,
         run.obs = next_obs
         window_steps += env.num_envs
         if run.step + env.num_envs >= c.warmup_steps:
+            agent.set_horizon(run.progress)
             debt += c.updates_per_env_step
             while debt >= 1.0:
                 stats = agent.update(buffer.sample(c.batch_size, rng, agent.device))
@@ -196,7 +205,8 @@ def train_sac(cfg: TrainConfig, run: TrainingRun, resume: dict[str, Any] | None,
         if now - window_start >= cfg.log_every_seconds or not np.isnan(eval_sr):
             speed = window_steps / max(now - window_start, 1e-9)
             losses = {k: stats.get(k, float("nan")) for k in ("critic_loss", "actor_loss", "alpha", "entropy")}
-            run.log_iteration(speed, eval_sr, {"updates": updates, **losses}, f"alpha {losses['alpha']:.3f}")
+            run.log_iteration(speed, eval_sr, {"updates": updates, "gamma": agent.gamma, **losses},
+                              f"alpha {losses['alpha']:.3f}  gamma {agent.gamma:g}")
             window_start, window_steps = now, 0
         run.checkpoint_if_due(algorithm_state)
     return run.finish(agent.policy(), algorithm_state)

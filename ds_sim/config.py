@@ -217,6 +217,7 @@ class EnvConfig:
     u_min: float = 1.0  # m/s, below: outside the model's validity
     theta_limit_deg: float = 85.0  # |theta| beyond: outside the model's validity
     obs_noise: float = 0.0  # std of Gaussian noise on the normalised observation
+    obs_scaling: str = "reference"  # magnitude | reference (ds_sim.observations)
     obs_clip: float = 10.0
     log_wind_roughness: float = 0.03  # m, log profile z_r
     profile_reference_height: float = 10.0  # m, height where log/linear profiles reach w_ref
@@ -257,6 +258,8 @@ class EnvConfig:
             raise ValueError("z_min must be finite")
         if not (math.isfinite(self.obs_noise) and self.obs_noise >= 0):
             raise ValueError(f"obs_noise must be >= 0, got {self.obs_noise}")
+        if self.obs_scaling not in ("magnitude", "reference"):
+            raise ValueError(f"obs_scaling must be magnitude or reference, got {self.obs_scaling!r}")
         if not self.obs_clip > 0:
             raise ValueError("obs_clip must be > 0")
         if self.moving_target is not None and self.moving_target.speed_range[0] < 0:

@@ -6,10 +6,23 @@ the left wing (psi + 90 deg) and shares the vertical axis z. A horizontal vector
 the Earth frame has egocentric components a_x,e = a_x cos psi + a_y sin psi and
 a_y,e = -a_x sin psi + a_y cos psi.
 
-Scaling (stored in every checkpoint): each raw feature is divided by its scale, then the vector
-is clipped to +-obs_clip (10). Displacements to the target by d_t, altitude by 5 m, speeds and
-wind by v_c, shear by sigma_ref = 20 / (4 * 0.55) 1/s (the largest shear of the training
-range), angle encodings (sin, cos) by 1.
+Scaling (stored in every checkpoint and policy file): each raw feature is divided by its scale,
+then the vector is clipped to +-obs_clip (10). The result is the paper's *normalised
+observation* o_t: observation noise (Methods, "Generalization setup", o~_t = o_t + xi with
+xi ~ N(0, sigma^2)) is added to it, and a policy's network sees it as it is (SAC) or through its
+own running normaliser (PPO, a learned input layer inside the exported module). Two scalings
+(``EnvConfig.obs_scaling``):
+
+- ``"magnitude"`` (the shipped SAC policy's): each feature divided by its typical magnitude, the
+  root-mean-square of the raw value over flights of the test distribution rounded to a round
+  number (``MAGNITUDE_SCALES``; ``python scripts/observation_magnitudes.py`` measures them), so
+  every component of o_t has magnitude ~1 and sigma = 0.1 is 10 % of each component's magnitude,
+  the paper's "noise levels up to 10 % of the observation magnitude". Fixed in SI units: a
+  policy sees the same numbers for the same situation whatever the mission's d_t.
+- ``"reference"`` (the PPO policies'): displacements by d_t, altitude by 5 m, speeds and wind by
+  v_c, shear by sigma_ref = 20 / (4 * 0.55) 1/s (the largest shear of the training range), angle
+  encodings by 1. Vertical airspeed and shear then have magnitudes ~0.15-0.25, so sigma = 0.1 is
+  40-65 % of theirs.
 """
 
 from __future__ import annotations
@@ -25,6 +38,17 @@ from ds_sim.wind import WindSample
 
 ALTITUDE_SCALE = 5.0  # m
 SHEAR_SCALE = 20.0 / (4.0 * 0.55)  # 1/s
+OBS_SCALINGS = ("magnitude", "reference")
+# typical magnitude (RMS over test-distribution flights, rounded) of each raw feature, SI units
+MAGNITUDE_SCALES: dict[str, float] = {
+    "dx_e": 256.0, "dy_e": 256.0, "dx_g": 256.0, "dy_g": 256.0,  # m
+    "z": 5.0,  # m
+    "u_x_e": 16.0, "u_x_g": 16.0, "u_y_g": 16.0, "v_x_e": 16.0, "v_y_e": 16.0,  # m/s
+    "u_z": 2.0,  # m/s
+    "w_x_e": 5.0, "w_y_e": 5.0, "w_x_g": 5.0, "w_y_g": 5.0, "w": 5.0,  # m/s
+    "sin_psi_w_e": 1.0, "cos_psi_w_e": 1.0,
+    "sigma": 2.0,  # 1/s
+}
 
 
 @dataclass(frozen=True)
@@ -35,6 +59,7 @@ class ObservationSpec:
     features: tuple[str, ...]
     scales: tuple[float, ...]
     clip: float
+    scaling: str = "reference"  # one of OBS_SCALINGS: how ``scales`` were chosen
 
     @property
     def size(self) -> int:
@@ -47,16 +72,20 @@ class ObservationSpec:
             "scales": list(self.scales),
             "units": [FEATURE_UNITS[f] for f in self.features],
             "clip": self.clip,
+            "scaling": self.scaling,
         }
 
 
 def observation_spec(config: EnvConfig) -> ObservationSpec:
     """The :class:`ObservationSpec` of ``config.observation_set``."""
     features = OBSERVATION_SETS[config.observation_set]
-    d_t, v_c = config.resolved_target_distance, config.glider.v_c
-    scale_of = {"m": d_t, "m/s": v_c, "1/s": SHEAR_SCALE, "1": 1.0}
-    scales = tuple(ALTITUDE_SCALE if f == "z" else scale_of[FEATURE_UNITS[f]] for f in features)
-    return ObservationSpec(config.observation_set, features, scales, config.obs_clip)
+    if config.obs_scaling == "magnitude":
+        scales = tuple(MAGNITUDE_SCALES[f] for f in features)
+    else:
+        d_t, v_c = config.resolved_target_distance, config.glider.v_c
+        scale_of = {"m": d_t, "m/s": v_c, "1/s": SHEAR_SCALE, "1": 1.0}
+        scales = tuple(ALTITUDE_SCALE if f == "z" else scale_of[FEATURE_UNITS[f]] for f in features)
+    return ObservationSpec(config.observation_set, features, scales, config.obs_clip, config.obs_scaling)
 
 
 def raw_features(

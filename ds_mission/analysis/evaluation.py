@@ -69,6 +69,8 @@ def evaluation_config(policy: PolicyHandle, base: EnvConfig | None = None, **ove
     """The paper's test distribution (or ``base``) with the policy's observation set and
     ``overrides``; refuses a policy whose stored observation scaling differs from the
     environment's (it would see wrongly scaled inputs)."""
+    if policy.metadata is not None:
+        overrides.setdefault("obs_scaling", policy.metadata["observation"].get("scaling", "reference"))
     config = make_config(base, observation_set=policy.observation_set, **overrides)
     if policy.metadata is not None:
         stored = policy.metadata["observation"]
