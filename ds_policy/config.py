@@ -164,7 +164,6 @@ def _sac_default() -> TrainConfig:
         algorithm="sac",
         total_steps=16_000_000,
         budget_minutes=175.0,
-        threads=2,
         env=EnvSettings(num_envs=64, obs_noise=0.1),
         curriculum=CurriculumConfig(window=300),
         network=NetworkConfig(actor_hidden=(256, 256), critic_hidden=(256, 256), activation="leaky_relu"),

@@ -129,6 +129,13 @@ class GeneralizationSettings:
     example_moving: tuple[tuple[float, float, str], ...] = (  # (v_t,m m/s, psi_t,m deg, outcome), Fig. S4-2
         (16.0, -90.0, "success"), (16.0, 90.0, "timeout"))
     example_wind_directions_deg: tuple[float, ...] = (-90.0, 0.0, 90.0, 180.0)  # Fig. S1-2 C-F
+    # the robustness checks (issue 12's bar, from the paper's claims): pooled success rates with
+    # Wilson intervals, each at least check_success_rate
+    check_success_rate: float = 0.95
+    check_noise_sigma: float = 0.1  # SR at this noise level
+    check_min_length: float = 87.0  # modulated layers pooled over l >= this (m), every M
+    check_distance_range: tuple[float, float] = (300.0, 800.0)  # static targets pooled over d_t in it (m)
+    check_intercept: tuple[float, float] = (16.0, -90.0)  # (v_t,m, psi_t,m) of the downwind-moving target
 
 
 @dataclass(frozen=True)

@@ -193,6 +193,43 @@ def eta_epsilon_samples(evaluation: Evaluation, window_over_tc: float = 6.0) -> 
 
 
 # ---------------------------------------------------------------------------- analysis
+def pooled_check(results: list[CellResult], target: float | None) -> dict[str, Any]:
+    """Success of the pooled episodes of ``results`` with its Wilson 95 % interval, crash and
+    timeout counts, and whether the rate reaches ``target`` (None: no bar)."""
+    trials = sum(len(r.episodes) for r in results)
+    counts = {o: int(sum(r.episodes.is_(o).sum() for r in results)) for o in OUTCOME_NAMES}
+    low, high = wilson_interval(counts["success"], trials)
+    rate = counts["success"] / trials if trials else float("nan")
+    return {"trials": trials, "success_rate": rate, "ci_low": float(low), "ci_high": float(high),
+            "crashes": counts["crash"], "timeouts": counts["timeout"], "target": target,
+            "met": None if target is None else bool(trials and rate >= target)}
+
+
+def robustness_checks(by_sweep: dict[str, list[CellResult]], g: GeneralizationSettings) -> dict[str, Any]:
+    """The paper's robustness claims as pooled checks (``GeneralizationSettings.check_*``): SR at
+    noise sigma; each modulated layer over l >= l_min and every M; static targets over the
+    distance range (failures should be timeouts); the downwind-moving target; and the cells of
+    the moving-target grid where crashes outnumber timeouts (the paper: failures are timeouts)."""
+    bar = g.check_success_rate
+    checks: dict[str, Any] = {
+        f"noise sigma = {g.check_noise_sigma:g}": pooled_check(
+            [r for r in by_sweep["noise"] if np.isclose(r.cell.key[0], g.check_noise_sigma)], bar)}
+    for name in (n for n in by_sweep if n.startswith("modulated_")):
+        cells = [r for r in by_sweep[name] if r.cell.key[0] >= g.check_min_length - 1e-9]
+        checks[f"{name.replace('_', ' ')}, l >= {g.check_min_length:g} m"] = pooled_check(cells, bar)
+    lo, hi = g.check_distance_range
+    far = [r for r in by_sweep["target_distance"] if lo - 1e-9 <= r.cell.key[0] <= hi + 1e-9]
+    checks[f"static targets {lo:g}-{hi:g} m"] = pooled_check(far, bar)
+    speed, heading = g.check_intercept
+    checks[f"moving target {speed:g} m/s at {heading:g} deg (downwind)"] = pooled_check(
+        [r for r in by_sweep["moving_target"] if np.allclose(r.cell.key, (speed, heading))], None)
+    crashing = [list(r.cell.key) for r in by_sweep["moving_target"]
+                if r.episodes.is_("crash").sum() > r.episodes.is_("timeout").sum()]
+    checks["moving-target cells where crashes outnumber timeouts"] = {
+        "cells": crashing, "of": len(by_sweep["moving_target"]), "met": not crashing}
+    return checks
+
+
 @dataclass
 class SweepGrid:
     """Outcome rates over a grid: ``rate[o][j, i]`` for y value j and x value i."""

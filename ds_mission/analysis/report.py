@@ -194,6 +194,10 @@ def _generalization(n: dict[str, Any]) -> list[str]:
                                                            "wind_direction_examples")),
                  "; ".join(f"{t}: {'none' if e is None else e['outcome']}" for t, e in examples)))
     return ["## Generalization", "",
+            "### Robustness checks", "",
+            "Pooled over the cells below (`GeneralizationSettings.check_*`): success with its Wilson 95 % "
+            "interval, and crashes against timeouts among the failures.", ""] + _checks(n.get("checks", {})) + [
+            "", "### Every sweep", "",
             f"{n['episodes_per_cell']} episodes per grid cell, {n['episodes_per_line']} per psi_t-binned cell.", "",
             "Example flights: the first flight with the wanted outcome (success; a timeout for the upwind-moving "
             "target) of a few episodes per condition. The paper's Fig. 4 A/C flight has speed and shear varying "
@@ -203,6 +207,20 @@ def _generalization(n: dict[str, Any]) -> list[str]:
             "`ablations/report.md`, with the observation study's policies (`python -m ds_mission.sweep "
             "--study obs ... --publish docs/results/ablations`).", ""] + \
         _table(rows) + _figures(n["figures"])
+
+
+def _checks(checks: dict[str, Any]) -> list[str]:
+    lines = ["| check | bar | n | success | crashes / timeouts | met |", "|---|---|---|---|---|---|"]
+    for name, c in checks.items():
+        met = {True: "yes", False: "**no**", None: "-"}[c["met"]]
+        if "cells" in c:
+            listed = ", ".join(f"({v:g} m/s, {h:g} deg)" for v, h in c["cells"]) or "none"
+            lines.append(f"| {name} | none | {c['of']} cells | {listed} | | {met} |")
+            continue
+        bar = "-" if c["target"] is None else f">= {_pct(c['target'], 0)}"
+        lines.append(f"| {name} | {bar} | {c['trials']} | {_pct(c['success_rate'])} "
+                     f"[{_pct(c['ci_low'])}, {_pct(c['ci_high'])}] | {c['crashes']} / {c['timeouts']} | {met} |")
+    return lines
 
 
 def _array(rows: list) -> np.ndarray:

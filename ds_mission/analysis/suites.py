@@ -29,7 +29,7 @@ from ds_mission.analysis.control_law import control_maps, control_samples
 from ds_mission.analysis.evaluation import (PolicyHandle, evaluation_config, outcome_maps, outcome_summary,
                                             outcomes_by_bin)
 from ds_mission.analysis.generalization import (all_cells, envelope, eta_epsilon_density, example_flights, keyed_grid,
-                                                psi_t_grid, rate_curve)
+                                                psi_t_grid, rate_curve, robustness_checks)
 from ds_mission.analysis.parallel import Cell, CellResult, run_cells
 from ds_mission.analysis.phases import example_flight, phase_maps, phase_summary, phase_table
 from ds_mission.analysis.statistics import mean_std
@@ -203,6 +203,7 @@ def run_generalization(run: SuiteRun) -> dict[str, Any]:
         "wind_direction": {**direction.to_dict(), "curve": rate_curve(by_sweep["wind_direction"], "psi_w_deg")},
         "envelope": env,
         "eta_epsilon": density,
+        "checks": robustness_checks(by_sweep, g),
         "examples": {name: {title: _example_numbers(e) for title, e in flights.items()}
                      for name, flights in examples.items()},
     }
