@@ -1,13 +1,15 @@
 """Training throughput per algorithm and profile on this machine.
 
     OMP_NUM_THREADS=1 python benchmarks/train_throughput.py [--profiles ppo sac paper] [--threads 1]
-    python benchmarks/train_throughput.py --log runs/ppo/log.csv     # minutes to 50/90/95 % SR
+    python benchmarks/train_throughput.py --log runs/ppo/log.csv     # minutes to 50/90/95/97/98 % SR
+    python benchmarks/train_throughput.py --log A/log.csv B/log.csv --plot sr.png   # SR against minutes
 
 For PPO: environment decision steps/s while collecting a rollout, gradient updates/s (one update
 = one minibatch step of actor and critic) and the resulting end-to-end steps/s of an iteration.
 For SAC: gradient updates/s at the profile's batch size and the end-to-end steps/s implied by the
-profile's update ratio. ``--log`` reads a training log (``log.csv``) and prints when the
-deterministic selection SR first reached 50 %, 90 % and 95 %.
+profile's update ratio. ``--log`` reads training logs (``log.csv``) and prints when the
+deterministic selection SR first reached 50 %, 90 %, 95 %, 97 % and 98 %; ``--plot`` draws their
+selection SR against minutes of training (PNG).
 """
 
 from __future__ import annotations
@@ -86,11 +88,15 @@ def sac_figures(cfg: TrainConfig, seconds: float) -> dict[str, float]:
             "end-to-end steps/s": cfg.env.num_envs / per_vector_step}
 
 
+def evaluations(log_path: Path) -> list[dict[str, str]]:
+    """The rows of a training log that carry a selection evaluation."""
+    return [r for r in csv.DictReader(log_path.open()) if r.get("eval_success") not in ("", "nan", None)]
+
+
 def milestones(log_path: Path) -> None:
-    rows = list(csv.DictReader(log_path.open()))
-    evaluated = [r for r in rows if r.get("eval_success") not in ("", "nan", None)]
-    print(f"{log_path}: {len(rows)} iterations, {len(evaluated)} evaluations")
-    for level in (0.5, 0.9, 0.95):
+    evaluated = evaluations(log_path)
+    print(f"{log_path}: {len(evaluated)} evaluations")
+    for level in (0.5, 0.9, 0.95, 0.97, 0.98):
         hit = next((r for r in evaluated if float(r["eval_success"]) >= level), None)
         if hit is None:
             best = max((float(r["eval_success"]) for r in evaluated), default=float("nan"))
@@ -99,16 +105,42 @@ def milestones(log_path: Path) -> None:
             print(f"  {level:.0%}: {float(hit['minutes']):.1f} min, {int(float(hit['step'])) / 1e6:.1f} M steps")
 
 
+def plot_curves(logs: list[Path], out: Path) -> None:
+    """Selection SR against minutes of training, one line per log (named by its run directory)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(7, 4))
+    for path in logs:
+        rows = evaluations(path)
+        ax.plot([float(r["minutes"]) for r in rows], [100 * float(r["eval_success"]) for r in rows], marker=".",
+                label=path.parent.name)
+    for level in (95, 97, 98):
+        ax.axhline(level, color="0.8", lw=0.8, zorder=0)
+    ax.set_xlabel("minutes of training (wall time)")
+    ax.set_ylabel("selection SR (%, 1000 missions)")
+    ax.set_ylim(0, 100)
+    ax.legend()
+    fig.tight_layout()
+    fig.savefig(out, dpi=120)
+    print(f"wrote {out}")
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--profiles", nargs="*", default=["ppo", "ppo_finetune", "sac", "paper"])
     parser.add_argument("--threads", type=int, default=1)
     parser.add_argument("--seconds", type=float, default=3.0)
     parser.add_argument("--log", type=Path, nargs="*", default=[], help="training logs to read milestones from")
+    parser.add_argument("--plot", type=Path, default=None, help="with --log: draw SR against minutes into this PNG")
     args = parser.parse_args()
     torch.set_num_threads(args.threads)
     for path in args.log:
         milestones(path)
+    if args.plot is not None and args.log:
+        plot_curves(args.log, args.plot)
     if args.log:
         return
     print(f"torch threads: {args.threads}")

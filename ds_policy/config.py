@@ -300,9 +300,10 @@ def config_from_dict(data: dict[str, Any]) -> TrainConfig:
     return TrainConfig(**kwargs)
 
 
-# The shipped default policy: five PPO stages, each starting from the previous one's networks
-# (``scripts/train_default_policy.py`` runs them; stage name -> (profile, overrides)).
-DEFAULT_POLICY_STAGES: dict[str, tuple[str, list[str]]] = {
+# The shipped PPO policy (ppo.pt, the default before the SAC one): five PPO stages, each starting
+# from the previous one's networks
+# (``scripts/train_ppo_policy.py`` runs them; stage name -> (profile, overrides)).
+PPO_POLICY_STAGES: dict[str, tuple[str, list[str]]] = {
     "a": ("ppo", []),
     "b": ("ppo_finetune", []),
     "c": ("ppo_finetune", ["total_steps=25000000", "ppo.entropy_coef=0", "network.log_std_min=-3",
@@ -321,8 +322,8 @@ DEFAULT_POLICY_STAGES: dict[str, tuple[str, list[str]]] = {
 
 def stage_command(root: str, name: str, resume: bool = False) -> list[str]:
     """The ``python -m ds_policy.train`` arguments of stage ``name`` under run root ``root``."""
-    profile, overrides = DEFAULT_POLICY_STAGES[name]
-    names = list(DEFAULT_POLICY_STAGES)
+    profile, overrides = PPO_POLICY_STAGES[name]
+    names = list(PPO_POLICY_STAGES)
     command = ["--config", profile, "--run-dir", f"{root}/{name}"]
     if resume:
         command.append("--resume")

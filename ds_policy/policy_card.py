@@ -3,12 +3,15 @@
     python -m ds_policy.policy_card ds_policy/policies/default.pt --report DIR --out ds_policy/policies/default \
         [--stages runs/default]
 
-``DIR`` is the output of ``python -m ds_mission.evaluate --policy <file> --suite test --out DIR``.
+``DIR`` is the output of ``python -m ds_mission.evaluate --policy <file> --suite test --out DIR``;
+``--robustness GDIR`` (an ``--suite generalization`` output) adds its robustness checks, and the
+card ends with a comparison against the other shipped policies (their cards' JSON beside it).
 The card quotes the policy's own metadata (training command, steps, wall time, the selection
 evaluations during training); with ``--stages ROOT [--through STAGE]`` it lists the
-stages of ``DEFAULT_POLICY_STAGES`` with the steps and minutes of their ``ROOT/<stage>/log.csv``
+stages of ``PPO_POLICY_STAGES`` with the steps and minutes of their ``ROOT/<stage>/log.csv``
 (without it, the ``--init-from`` stages the metadata lists, after any ``--earlier-stage RUN_DIR
-COMMAND``, where their logs exist), and the test
+COMMAND``, where their logs exist; ``--stages-from CARD.json``: the stages an earlier card of the
+same policy recorded, for a policy whose run logs are gone), and the test
 report's headline numbers (success, crash
 and timeout rates with Wilson intervals, success by psi_t and w_ref bins). It writes
 ``<out>.md`` and ``<out>.json``.
@@ -22,7 +25,7 @@ import json
 from pathlib import Path
 from typing import Any
 
-from ds_policy.config import DEFAULT_POLICY_STAGES, stage_command
+from ds_policy.config import PPO_POLICY_STAGES, stage_command
 from ds_policy.policy_file import read_metadata
 from ds_sim.outcomes import OUTCOME_NAMES
 
@@ -39,7 +42,7 @@ def _stage(command: str, run_dir: Path) -> dict[str, Any]:
 def stage_history(root: Path, through: str) -> list[dict[str, Any]]:
     """Command, final step and cumulative minutes of the default-policy stages under ``root``
     up to and including ``through``."""
-    names = list(DEFAULT_POLICY_STAGES)
+    names = list(PPO_POLICY_STAGES)
     return [_stage("python -m ds_policy.train " + " ".join(stage_command(str(root), name)), root / name)
             for name in names[: names.index(through) + 1]]
 
@@ -55,8 +58,42 @@ def metadata_stages(meta: dict[str, Any], earlier: list[tuple[str, str]] = ()) -
     return [_stage(s["command"], Path(s["run_dir"])) for s in stages]
 
 
+def checks_table(checks: dict[str, Any]) -> list[str]:
+    """Markdown rows of the generalization suite's robustness checks (its ``checks`` numbers)."""
+    lines = ["| check | bar | n | success [Wilson 95 %] | crashes / timeouts | met |", "|---|---|---|---|---|---|"]
+    for name, c in checks.items():
+        met = {True: "yes", False: "**no**", None: "-"}[c["met"]]
+        if "cells" in c:
+            listed = ", ".join(f"({v:g} m/s, {h:g} deg)" for v, h in c["cells"]) or "none"
+            lines.append(f"| {name} | none | {c['of']} cells | {listed} | | {met} |")
+            continue
+        bar = "-" if c["target"] is None else f">= {100 * c['target']:.0f} %"
+        lines.append(f"| {name} | {bar} | {c['trials']} | {_pct(c['success_rate'])} "
+                     f"[{_pct(c['ci_low'])}, {_pct(c['ci_high'])}] | {c['crashes']} / {c['timeouts']} | {met} |")
+    return lines
+
+
+def comparison(policy_path: Path, numbers: dict[str, Any]) -> list[str]:
+    """A table of this policy beside the other shipped policies whose card JSON lies next to it."""
+    cards = {policy_path.stem: numbers}
+    for other in sorted(policy_path.parent.glob("*.json")):
+        if other.stem != policy_path.stem and (other.with_suffix(".pt")).exists():
+            cards[other.stem] = json.loads(other.read_text())
+    names = sorted({name for c in cards.values() for name in c.get("checks", {}) if "cells" not in c["checks"][name]})
+    lines = ["| policy | algorithm | steps | minutes | Test SR | " + " | ".join(names) + " |",
+             "|---|---|---|---|---|" + "---|" * len(names)]
+    for stem, c in cards.items():
+        checks = c.get("checks", {})
+        cells = [_pct(checks[n]["success_rate"]) if n in checks else "not run" for n in names]
+        lines.append(f"| `{stem}.pt` | {c['algorithm'].upper()} | {c['training_steps'] / 1e6:.1f} M | "
+                     f"{c['training_wall_time_s'] / 60:.0f} | {_pct(c['test']['success']['rate'])} | "
+                     + " | ".join(cells) + " |")
+    return lines
+
+
 def card(policy_path: Path, report: dict[str, Any], report_dir: str,
-         stages: list[dict[str, Any]] | None = None) -> tuple[str, dict[str, Any]]:
+         stages: list[dict[str, Any]] | None = None, robustness: dict[str, Any] | None = None,
+         robustness_dir: str = "") -> tuple[str, dict[str, Any]]:
     meta = read_metadata(policy_path)
     training = meta["training"]
     test = report["suites"]["test"]
@@ -70,6 +107,7 @@ def card(policy_path: Path, report: dict[str, Any], report_dir: str,
         "stages": stages, "test": {k: first[k] for k in (*OUTCOME_NAMES, "crash_reasons")},
         "test_command": report["command"], "test_seed": report["seed"], "episodes": first["episodes"],
         "by_bin": test["by_bin"], "selection_evaluations": training.get("evaluations", []),
+        "git_commit": meta.get("git_commit"),
     }
     lines = [
         f"# Policy card: `{policy_path.name}`",
@@ -83,6 +121,8 @@ def card(policy_path: Path, report: dict[str, Any], report_dir: str,
         "## Training",
         "",
         *[f"{i + 1}. `{s['command']}` ({s['steps'] / 1e6:.1f} M steps)" for i, s in enumerate(stages)],
+        "",
+        f"Git commit of the training code: `{meta.get('git_commit')}`.",
         "",
         "## Test (the paper's test distribution, fixed seeds)",
         "",
@@ -104,6 +144,18 @@ def card(policy_path: Path, report: dict[str, Any], report_dir: str,
             "|---|" + "---|" * (len(edges) - 1),
             "| SR | " + " | ".join("-" if r is None else f"{100 * r:.0f}" for r in success["rate"]) + " |",
             "| n | " + " | ".join(str(n) for n in success["trials"]) + " |", ""]
+    if robustness is not None:
+        general = robustness["suites"]["generalization"]
+        numbers["checks"] = general["checks"]
+        numbers["robustness_command"] = robustness["command"]
+        noise = general["noise"]
+        lines += ["## Robustness (out of distribution)", "",
+                  f"Command: `{robustness['command']}`; full report in `{robustness_dir}/report.md`.", "",
+                  *checks_table(general["checks"]), "",
+                  "Success by observation noise sigma (on the normalised observation, `docs/physics.md`): "
+                  + "; ".join(f"{x:g}: {_pct(r)}" for x, r in zip(noise["x_values"], noise["success_rate"]))
+                  + f" ({int(noise['trials'][0])} missions each).", ""]
+    lines += ["## Beside the other shipped policies", "", *comparison(policy_path, numbers), ""]
     return "\n".join(lines), numbers
 
 
@@ -112,18 +164,25 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("policy", type=Path)
     parser.add_argument("--report", type=Path, required=True, help="a ds_mission.analysis.evaluate --suite test output folder")
     parser.add_argument("--out", type=Path, required=True, help="output path without suffix")
+    parser.add_argument("--robustness", type=Path, default=None,
+                        help="a ds_mission.evaluate --suite generalization output folder")
     parser.add_argument("--stages", type=Path, default=None, help="run root of the default-policy stages")
-    parser.add_argument("--through", choices=list(DEFAULT_POLICY_STAGES), default=list(DEFAULT_POLICY_STAGES)[-1],
+    parser.add_argument("--through", choices=list(PPO_POLICY_STAGES), default=list(PPO_POLICY_STAGES)[-1],
                         help="the stage the policy comes from")
+    parser.add_argument("--stages-from", type=Path, default=None,
+                        help="an earlier card (JSON) of this policy: reuse the stages it lists")
     parser.add_argument("--earlier-stage", nargs=2, action="append", default=[], metavar=("RUN_DIR", "COMMAND"),
                         help="a stage run before the policy's metadata listed stages (repeat, oldest first)")
     args = parser.parse_args(argv)
     report = json.loads((args.report / "report.json").read_text())
-    if args.stages:
+    if args.stages_from:
+        stages = json.loads(args.stages_from.read_text())["stages"]
+    elif args.stages:
         stages = stage_history(args.stages, args.through)
     else:
         stages = metadata_stages(read_metadata(args.policy), [tuple(pair) for pair in args.earlier_stage])
-    text, numbers = card(args.policy, report, str(args.report), stages)
+    robustness = json.loads((args.robustness / "report.json").read_text()) if args.robustness else None
+    text, numbers = card(args.policy, report, str(args.report), stages, robustness, str(args.robustness or ""))
     args.out.with_suffix(".md").write_text(text)
     args.out.with_suffix(".json").write_text(json.dumps(numbers, indent=1))
     print(f"wrote {args.out.with_suffix('.md')} and {args.out.with_suffix('.json')}")

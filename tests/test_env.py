@@ -11,7 +11,7 @@ from gymnasium.utils.env_checker import check_env
 
 import ds_sim
 from ds_sim.config import MovingTarget, make_config
-from ds_sim.observations import OBSERVATION_SETS, observation_spec
+from ds_sim.observations import MAGNITUDE_SCALES, OBSERVATION_SETS, observation_spec
 
 ENV = "DynamicSoaring-v0"
 
@@ -138,6 +138,27 @@ def test_observation_scaling_is_documented_and_applied():
     assert obs[2] == pytest.approx(info["state"]["z"] / 5.0, rel=1e-6)
     assert obs[7] == pytest.approx(info["wind"]["shear"] / (20 / (4 * 0.55)), rel=1e-6)
     assert spec.to_dict()["units"][0] == "m"
+
+
+def test_magnitude_scaling_divides_by_fixed_si_magnitudes():
+    env = gym.make(ENV, obs_scaling="magnitude")
+    obs, info = env.reset(seed=0, options=_scene(90.0, 0.0))
+    spec = env.unwrapped.observation_spec
+    assert spec.scaling == "magnitude" and spec.to_dict()["scaling"] == "magnitude"
+    assert spec.scales == tuple(MAGNITUDE_SCALES[f] for f in OBSERVATION_SETS["E1"])
+    st = info["state"]
+    assert obs[4] == pytest.approx(st["u"] * math.sin(st["theta"]) / 2.0, rel=1e-5)  # u_z / 2 m/s
+    assert obs[2] == pytest.approx(st["z"] / 5.0, rel=1e-6)
+    assert obs[7] == pytest.approx(info["wind"]["shear"] / 2.0, rel=1e-6)
+    # fixed in SI units: the same situation gives the same numbers whatever the mission's d_t
+    far = make_config(obs_scaling="magnitude", target_distance=800.0)
+    assert observation_spec(far).scales == spec.scales
+    assert observation_spec(make_config(target_distance=800.0)).scales[0] == 800.0  # reference: by d_t
+    # every component's magnitude is its scale's order (a vector's two components share one)
+    for a, b in (("dx_e", "dy_e"), ("w_x_e", "w_y_e"), ("u_x_g", "u_y_g")):
+        assert MAGNITUDE_SCALES[a] == MAGNITUDE_SCALES[b]
+    with pytest.raises(ValueError, match="obs_scaling"):
+        make_config(obs_scaling="unit")
 
 
 def test_crash_reasons_and_terminal_rewards():

@@ -115,11 +115,13 @@ def test_reset_options_pin_every_slot():
     assert np.allclose(ev.episodes.target_distance, 300.0)
 
 
-def _export(path, scales=None):
-    config = make_config()
+def _export(path, scales=None, config=None, drop_scaling=False):
+    config = config or make_config()
     observation = observation_spec(config).to_dict()
     if scales is not None:
         observation["scales"] = scales
+    if drop_scaling:  # a file written before the scaling was stored: the reference scaling
+        del observation["scaling"]
     meta = {"algorithm": "hand-written", "observation_set": "E1", "observation": observation, "reward": "rwd1",
             "env_config": config.to_dict()}
     return export_policy(SteerToTarget(), path, meta)
@@ -135,6 +137,16 @@ def test_policy_file_matches_callable_and_scaling_is_checked(tmp_path):
     with pytest.raises(ValueError, match="scaled by"):
         evaluation_config(bad)
     assert isinstance(resolve_policy(STEER), PolicyHandle) and resolve_policy(STEER).metadata is None
+
+
+def test_evaluation_follows_the_scaling_stored_in_the_policy_file(tmp_path):
+    magnitude = resolve_policy(str(_export(tmp_path / "m.pt", config=make_config(obs_scaling="magnitude"))))
+    assert evaluation_config(magnitude).obs_scaling == "magnitude"
+    assert evaluation_config(magnitude, target_distance=800.0).obs_scaling == "magnitude"
+    old = resolve_policy(str(_export(tmp_path / "old.pt", drop_scaling=True)))
+    assert evaluation_config(old).obs_scaling == "reference"
+    with pytest.raises(ValueError, match="scaled by"):  # asking for another scaling is refused
+        evaluation_config(magnitude, obs_scaling="reference")
 
 
 def test_ray_workers_give_the_same_results(tmp_path):
@@ -184,3 +196,46 @@ def test_cell_runner_bar_over_chunks_keeps_the_progress_lines(capsys):
     assert "4/4" in capsys.readouterr().err  # the bar counted the four chunks on stderr
     run_cells(STEER, cells[:1], batch_size=2, progress=lines.append)  # stderr is no terminal here: no bar
     assert capsys.readouterr().err == ""
+
+
+def test_policy_card_shows_robustness_and_compares_the_shipped_policies(tmp_path):
+    """The card quotes the generalization checks and puts the policy beside the other cards
+    next to it; ``--stages-from`` reuses an earlier card's stages."""
+    from ds_policy.policy_card import main as card_main
+
+    shipped = tmp_path / "policies"
+    shipped.mkdir()
+    config = make_config()
+    meta = {"algorithm": "hand-written", "observation_set": "E1", "observation": observation_spec(config).to_dict(),
+            "reward": "rwd1", "env_config": config.to_dict(),
+            "training": {"command": "python -m ds_policy.train --config x", "steps": 100, "wall_time_s": 60.0}}
+    path = export_policy(SteerToTarget(), shipped / "steer.pt", meta)
+    meta_path = shipped / "steer.pt"
+    report = tmp_path / "report"
+    assert main(["--policy", str(path), "--suite", "test", "--out", str(report), "--episodes", "8"]) == 0
+    checks = {"noise sigma = 0.1": {"trials": 500, "success_rate": 0.96, "ci_low": 0.94, "ci_high": 0.97,
+                                    "crashes": 15, "timeouts": 5, "target": 0.95, "met": True},
+              "moving-target cells where crashes outnumber timeouts": {"cells": [[16.0, 90.0]], "of": 25, "met": False}}
+    robust = tmp_path / "robust"
+    robust.mkdir()
+    (robust / "report.json").write_text(json.dumps({"command": "python -m ds_mission.evaluate --suite generalization",
+                                                    "suites": {"generalization": {"checks": checks, "noise": {
+                                                        "x_values": [0.0, 0.1], "success_rate": [0.99, 0.96],
+                                                        "trials": [500, 500]}}}}))
+    other = {"algorithm": "ppo", "training_steps": 2e8, "training_wall_time_s": 600.0,
+             "test": {"success": {"rate": 0.977}}, "checks": {"noise sigma = 0.1": {**checks["noise sigma = 0.1"],
+                                                                                   "success_rate": 0.74}}}
+    (shipped / "ppo.json").write_text(json.dumps({**other, "stages": [{"command": "stage one", "steps": 5}]}))
+    (shipped / "ppo.pt").write_bytes(meta_path.read_bytes())
+    out = shipped / "steer"
+    assert card_main([str(path), "--report", str(report), "--robustness", str(robust), "--out", str(out)]) == 0
+    md = out.with_suffix(".md").read_text()
+    assert "## Robustness" in md and "| noise sigma = 0.1 | >= 95 % | 500 | 96.0 %" in md
+    assert "(16 m/s, 90 deg)" in md and "**no**" in md
+    assert "| `ppo.pt` | PPO | 200.0 M | 10 | 97.7 % | 74.0 % |" in md  # the comparison row
+    assert "Git commit of the training code" in md
+    assert json.loads(out.with_suffix(".json").read_text())["checks"] == checks
+    again = shipped / "again"
+    assert card_main([str(path), "--report", str(report), "--stages-from", str(shipped / "ppo.json"),
+                      "--out", str(again)]) == 0
+    assert "1. `stage one`" in again.with_suffix(".md").read_text()

@@ -18,7 +18,7 @@ from ds_mission.analysis.evaluation import outcome_maps, outcomes_by_bin, resolv
 from ds_sim.rollout import evaluate
 from ds_mission.analysis.generalization import (envelope, envelope_samples, eta_epsilon_density, eta_epsilon_samples,
                                                 example_cells, example_flights, harmonic_field, keyed_grid,
-                                                psi_t_grid, rate_curve)
+                                                psi_t_grid, rate_curve, robustness_checks)
 from ds_mission.analysis.parallel import Cell, run_cells
 from ds_mission.analysis.phases import example_flight, phase_maps, phase_table
 from ds_mission.analysis.report import write_report
@@ -96,6 +96,31 @@ def test_generalization_figures(tiny, tmp_path):
     _png(figures.eta_epsilon_figure(eta_epsilon_density(lines[0], 10), tmp_path / "i.png"))
 
 
+def test_robustness_checks_pool_the_cells_they_name():
+    g = GeneralizationSettings(check_min_length=100.0, check_distance_range=(100.0, 140.0), check_intercept=(8.0, 0.0))
+    cfg = make_config(CONFIG, wind="modulated", wind_modulation=WindModulation("w_ref", 1.0, 128.0))
+    by_sweep = {
+        "noise": run_cells(STEER, [Cell(f"s={s}", make_config(CONFIG, obs_noise=s), 10, 0, key=(s,))
+                                   for s in (0.0, 0.1)]),
+        "modulated_w_ref": run_cells(STEER, [Cell(f"l={l}", cfg, 5, 0, key=(l, 1.0)) for l in (64.0, 128.0, 256.0)]),
+        "target_distance": run_cells(STEER, [Cell(f"d={d}", CONFIG, 6, 0, key=(d,), reset_options={"target_distance": d})
+                                             for d in (100.0, 140.0, 200.0)]),
+        "moving_target": run_cells(STEER, [Cell(f"v={v}", CONFIG, 4, 0, key=(v, 0.0)) for v in (0.0, 8.0)]),
+    }
+    checks = robustness_checks(by_sweep, g)
+    noisy = by_sweep["noise"][1].episodes
+    assert checks["noise sigma = 0.1"]["trials"] == 10
+    assert checks["noise sigma = 0.1"]["success_rate"] == noisy.is_("success").mean()
+    assert checks["modulated w_ref, l >= 100 m"]["trials"] == 10  # 128 and 256 m, not 64 m
+    far = checks["static targets 100-140 m"]
+    assert far["trials"] == 12 and far["crashes"] + far["timeouts"] == 12 - round(12 * far["success_rate"])
+    assert far["ci_low"] <= far["success_rate"] <= far["ci_high"] and far["met"] == (far["success_rate"] >= 0.95)
+    assert checks["moving target 8 m/s at 0 deg (downwind)"]["trials"] == 4
+    assert checks["moving target 8 m/s at 0 deg (downwind)"]["met"] is None  # reported, no bar
+    crashing = checks["moving-target cells where crashes outnumber timeouts"]
+    assert crashing["of"] == 2 and crashing["met"] == (not crashing["cells"])
+
+
 def test_example_flights_pick_the_wanted_outcome_and_draw(tmp_path):
     g = GeneralizationSettings(example_episodes=2)
     sweeps = example_cells(CONFIG, g, 0)
@@ -162,6 +187,13 @@ def test_every_suite_runs_and_report_quotes_paper(tmp_path):
     control = results["control"]
     assert control["wind_thresholds"] == {"fractions_of_w_ref": [0.5, 0.9], "low": 5.0, "high": 9.0}
     assert "|w| < 0.5 w_ref / > 0.9 w_ref" in md
+    checks = results["generalization"]["checks"]
+    assert set(checks) == {"noise sigma = 0.1", "modulated psi_w, l >= 87 m", "modulated w_ref, l >= 87 m",
+                           "modulated delta, l >= 87 m", "static targets 300-800 m",
+                           "moving target 16 m/s at -90 deg (downwind)",
+                           "moving-target cells where crashes outnumber timeouts"}
+    assert checks["modulated w_ref, l >= 87 m"]["trials"] == 2 * 3  # l = 512 only, both M
+    assert "### Robustness checks" in md and "static targets 300-800 m" in md
     assert set(results["generalization"]["examples"]) == {"example_modulated", "example_targets", "example_moving",
                                                           "example_wind_direction"}
     for numbers in results.values():

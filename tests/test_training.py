@@ -91,6 +91,40 @@ def test_return_scaler_and_replay_buffer_shapes():
     assert batch["obs"].shape == (5, 3)
 
 
+def test_default_profile_is_the_noisy_sac_with_a_horizon_schedule():
+    from ds_policy.config import test_env_config, training_env_config
+    from ds_policy.sac import SACAgent
+
+    cfg = PROFILES["default"]
+    assert cfg.algorithm == "sac" and cfg.env.obs_scaling == "magnitude" and cfg.env.obs_noise == 0.1
+    train_env = training_env_config(cfg.env, (0.0, 180.0))
+    assert train_env.obs_noise == 0.1 and train_env.obs_scaling == "magnitude"
+    assert test_env_config(cfg.env).obs_noise == 0.0  # selection and test are noise-free
+    agent = SACAgent(8, apply_overrides(cfg, ["device=cpu", "network.actor_hidden=(8,8)",
+                                              "network.critic_hidden=(8,8)"]))
+    assert agent.set_horizon(0.39) == cfg.sac.gamma == 0.995
+    assert agent.set_horizon(0.4) == cfg.sac.gamma_long == 0.998
+
+
+def test_polyak_update_moves_targets_by_tau():
+    from ds_policy.sac import SACAgent
+
+    cfg = apply_overrides(PROFILES["tiny"], ["algorithm=sac", "device=cpu"])
+    agent = SACAgent(8, cfg)
+    with torch.no_grad():
+        for p in agent.q1.parameters():
+            p.add_(1.0)
+    before = [p.clone() for p in agent.q1_target.parameters()]
+    batch = {"obs": torch.zeros(4, 8), "actions": torch.zeros(4, 2), "rewards": torch.zeros(4),
+             "next_obs": torch.zeros(4, 8), "dones": torch.zeros(4)}
+    online_before = [p.clone() for p in agent.q1.parameters()]
+    agent.update(batch)
+    tau = cfg.sac.tau
+    for b, o, t in zip(before, online_before, agent.q1_target.parameters()):
+        # the online net moved by one Adam step after ``online_before``; the target follows it by tau
+        assert torch.allclose(t, b + tau * (o - b), atol=tau * 1e-2 + 1e-3 * tau)
+
+
 def test_overrides_are_typed_and_checked():
     cfg = apply_overrides(PROFILES["tiny"], ["ppo.learning_rate=1e-4", "network.actor_hidden=(8,8)", "seed=3"])
     assert cfg.ppo.learning_rate == 1e-4 and cfg.network.actor_hidden == (8, 8) and cfg.seed == 3

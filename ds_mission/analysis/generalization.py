@@ -216,7 +216,7 @@ def robustness_checks(by_sweep: dict[str, list[CellResult]], g: GeneralizationSe
             [r for r in by_sweep["noise"] if np.isclose(r.cell.key[0], g.check_noise_sigma)], bar)}
     for name in (n for n in by_sweep if n.startswith("modulated_")):
         cells = [r for r in by_sweep[name] if r.cell.key[0] >= g.check_min_length - 1e-9]
-        checks[f"{name.replace('_', ' ')}, l >= {g.check_min_length:g} m"] = pooled_check(cells, bar)
+        checks[f"modulated {name.removeprefix('modulated_')}, l >= {g.check_min_length:g} m"] = pooled_check(cells, bar)
     lo, hi = g.check_distance_range
     far = [r for r in by_sweep["target_distance"] if lo - 1e-9 <= r.cell.key[0] <= hi + 1e-9]
     checks[f"static targets {lo:g}-{hi:g} m"] = pooled_check(far, bar)

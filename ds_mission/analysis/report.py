@@ -14,6 +14,8 @@ from typing import Any
 
 import numpy as np
 
+from ds_policy.policy_card import checks_table
+
 PAPER = {
     "test_sr": "97.3 % +- 0.8 % (Table 1, E1; 5 checkpoints x 1000 trials)",
     "training_sr": "95.5 % +- 0.7 % (Table 1, E1)",
@@ -196,7 +198,7 @@ def _generalization(n: dict[str, Any]) -> list[str]:
     return ["## Generalization", "",
             "### Robustness checks", "",
             "Pooled over the cells below (`GeneralizationSettings.check_*`): success with its Wilson 95 % "
-            "interval, and crashes against timeouts among the failures.", ""] + _checks(n.get("checks", {})) + [
+            "interval, and crashes against timeouts among the failures.", ""] + checks_table(n.get("checks", {})) + [
             "", "### Every sweep", "",
             f"{n['episodes_per_cell']} episodes per grid cell, {n['episodes_per_line']} per psi_t-binned cell.", "",
             "Example flights: the first flight with the wanted outcome (success; a timeout for the upwind-moving "
@@ -207,20 +209,6 @@ def _generalization(n: dict[str, Any]) -> list[str]:
             "`ablations/report.md`, with the observation study's policies (`python -m ds_mission.sweep "
             "--study obs ... --publish docs/results/ablations`).", ""] + \
         _table(rows) + _figures(n["figures"])
-
-
-def _checks(checks: dict[str, Any]) -> list[str]:
-    lines = ["| check | bar | n | success | crashes / timeouts | met |", "|---|---|---|---|---|---|"]
-    for name, c in checks.items():
-        met = {True: "yes", False: "**no**", None: "-"}[c["met"]]
-        if "cells" in c:
-            listed = ", ".join(f"({v:g} m/s, {h:g} deg)" for v, h in c["cells"]) or "none"
-            lines.append(f"| {name} | none | {c['of']} cells | {listed} | | {met} |")
-            continue
-        bar = "-" if c["target"] is None else f">= {_pct(c['target'], 0)}"
-        lines.append(f"| {name} | {bar} | {c['trials']} | {_pct(c['success_rate'])} "
-                     f"[{_pct(c['ci_low'])}, {_pct(c['ci_high'])}] | {c['crashes']} / {c['timeouts']} | {met} |")
-    return lines
 
 
 def _array(rows: list) -> np.ndarray:

@@ -377,10 +377,10 @@ class CycleTracker:
 
     def _perturb(self, config: EnvConfig, state: np.ndarray, offset: np.ndarray, wind: np.ndarray,
                  psi_w: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """E1's noise model on what the tracker uses: N(0, sigma^2) on each scaled feature
-        (dx_e, dy_e / d_t; z / 5 m; u_x_e, u_z, w_x_e, w_y_e / v_c) turned back into the
-        target offset, z, (u, theta) and the direction of the local wind ``wind`` (m/s) relative
-        to the heading."""
+        """E1's noise model on what the tracker uses: N(0, sigma^2) on each normalised feature
+        (dx_e, dy_e, z, u_x_e, u_z, w_x_e, w_y_e divided by the scales of ``config.obs_scaling``)
+        turned back into the target offset, z, (u, theta) and the direction of the local wind
+        ``wind`` (m/s) relative to the heading."""
         spec = observation_spec(replace(config, observation_set="E1"))
         scale = dict(zip(spec.features, spec.scales))
         sigma, n = config.obs_noise, state.shape[1]

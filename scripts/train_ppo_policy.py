@@ -1,6 +1,8 @@
-"""Train the shipped default policy: five PPO stages, each continuing the last one's networks.
+"""Train the shipped PPO policy (``ppo.pt``, the default before the SAC one): five PPO stages,
+each continuing the last one's networks. The shipped default (SAC) is one command,
+``python -m ds_policy.train --config default``.
 
-    OMP_NUM_THREADS=1 python scripts/train_default_policy.py --root runs/default [--from-stage b]
+    OMP_NUM_THREADS=1 python scripts/train_ppo_policy.py --root runs/default [--from-stage b]
 
 Stage A (``ppo`` profile): curriculum from [80, 100] to [-20, 200] deg, weak-wind and edge
 oversampling, entropy bonus 0.001, log-std floor -2.5, lr 3e-4 -> 3e-5.
@@ -16,7 +18,7 @@ shares 0.4 / 0.5, 80 M steps.
 
 Each stage writes ``<root>/<stage>/`` (log.csv, last.ckpt, best.pt, final.pt); a stage that is
 interrupted resumes with ``--from-stage <stage> --resume``. The best policy of the last stage
-is the candidate for ``ds_policy/policies/default.pt`` (judge it with
+is the candidate for ``ds_policy/policies/ppo.pt`` (judge it with
 ``python -m ds_mission.evaluate --policy <root>/e/best.pt --suite test``).
 """
 
@@ -27,15 +29,15 @@ import subprocess
 import sys
 from pathlib import Path
 
-from ds_policy.config import DEFAULT_POLICY_STAGES, stage_command
+from ds_policy.config import PPO_POLICY_STAGES, stage_command
 
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--root", type=Path, default=Path("runs/default"))
-    parser.add_argument("--from-stage", choices=list(DEFAULT_POLICY_STAGES), default="a")
+    parser.add_argument("--from-stage", choices=list(PPO_POLICY_STAGES), default="a")
     parser.add_argument("--resume", action="store_true", help="resume the first stage run from its last.ckpt")
     args = parser.parse_args()
-    names = list(DEFAULT_POLICY_STAGES)[list(DEFAULT_POLICY_STAGES).index(args.from_stage):]
+    names = list(PPO_POLICY_STAGES)[list(PPO_POLICY_STAGES).index(args.from_stage):]
     for i, name in enumerate(names):
         command = [sys.executable, "-m", "ds_policy.train",
                    *stage_command(str(args.root), name, resume=args.resume and i == 0)]
