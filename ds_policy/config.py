@@ -10,7 +10,7 @@ from __future__ import annotations
 from dataclasses import asdict, dataclass, field, fields, replace
 from typing import Any
 
-from ds_sim.config import EnvConfig, RewardWeights, make_config
+from ds_sim.config import EnvConfig, MovingTarget, RewardWeights, make_config
 
 
 @dataclass(frozen=True)
@@ -35,6 +35,14 @@ class EnvSettings:
     # added to the normalised training observation (a robustness aid; evaluation is noise-free)
     obs_scaling: str = "magnitude"
     obs_noise: float = 0.0
+    # share of training episodes whose target moves (speed, heading from the start-to-target
+    # bearing, uniform in the ranges; a robustness aid, 0: static targets only as in the paper)
+    moving_target_fraction: float = 0.0
+    moving_target_speed: tuple[float, float] = (0.0, 16.0)
+    moving_target_heading_deg: tuple[float, float] = (-180.0, 180.0)
+    # the observation noise and the moving targets apply from this fraction of the run on (0: from
+    # the start); before it the training episodes are clean and static
+    aids_from: float = 0.0
 
 
 @dataclass(frozen=True)
@@ -159,12 +167,14 @@ def _sac_paper() -> TrainConfig:
 
 def _sac_default() -> TrainConfig:
     """The shipped default: the 2-core SAC (below) in one run, gamma 0.995 while the curriculum
-    widens and 0.998 from 40 % of the steps, trained with sigma = 0.1 observation noise."""
+    widens and 0.998 from 40 % of the steps; from half-way, sigma = 0.1 observation noise and a
+    fifth of the targets moving (up to 16 m/s, any heading). With the noise from the start the
+    same run was at 2 % selection SR after 2 M steps (the `sac` profile without it: 50 %)."""
     return TrainConfig(
         algorithm="sac",
         total_steps=16_000_000,
         budget_minutes=175.0,
-        env=EnvSettings(num_envs=64, obs_noise=0.1),
+        env=EnvSettings(num_envs=64, obs_noise=0.1, moving_target_fraction=0.2, aids_from=0.5),
         curriculum=CurriculumConfig(window=300),
         network=NetworkConfig(actor_hidden=(256, 256), critic_hidden=(256, 256), activation="leaky_relu"),
         sac=SACConfig(long_horizon_from=0.4),
@@ -218,8 +228,17 @@ PROFILES: dict[str, TrainConfig] = {
 }
 
 
-def training_env_config(settings: EnvSettings, psi_t_range: tuple[float, float]) -> EnvConfig:
-    """The env the agent trains in (oversampling shares included)."""
+def training_aids(settings: EnvSettings) -> tuple[float, MovingTarget | None]:
+    """(observation noise std, moving-target share) of the training episodes once the aids apply."""
+    moving = None if settings.moving_target_fraction <= 0 else MovingTarget(
+        settings.moving_target_speed, settings.moving_target_heading_deg, settings.moving_target_fraction)
+    return settings.obs_noise, moving
+
+
+def training_env_config(settings: EnvSettings, psi_t_range: tuple[float, float], aids: bool = True) -> EnvConfig:
+    """The env the agent trains in (oversampling shares included; with ``aids``, the observation
+    noise and moving targets of :func:`training_aids`)."""
+    obs_noise, moving = training_aids(settings) if aids else (0.0, None)
     return make_config(
         observation_set=settings.observation_set,
         reward=settings.reward,
@@ -232,7 +251,8 @@ def training_env_config(settings: EnvSettings, psi_t_range: tuple[float, float])
         psi_t_edge_width=settings.psi_t_edge_width,
         weights=_weights(settings),
         obs_scaling=settings.obs_scaling,
-        obs_noise=settings.obs_noise,
+        obs_noise=obs_noise,
+        moving_target=moving,
     )
 
 

@@ -34,7 +34,7 @@ from typing import Any, Callable
 import numpy as np
 import torch
 
-from ds_policy.config import TrainConfig, test_env_config, training_env_config
+from ds_policy.config import TrainConfig, test_env_config, training_aids, training_env_config
 from ds_policy.curriculum import PsiTCurriculum
 from ds_policy.policy_file import export_policy
 from ds_sim.observations import observation_spec
@@ -93,8 +93,9 @@ class TrainingRun:
         self.test_config = test_env_config(config.env)
         self.spec = observation_spec(self.test_config)
         self.curriculum = PsiTCurriculum(config.curriculum)
+        self.aids_on = config.env.aids_from <= 0  # observation noise and moving targets (config.EnvSettings)
         self.env = DynamicSoaringVectorEnv(config.env.num_envs,
-                                           training_env_config(config.env, self.curriculum.range_deg))
+                                           training_env_config(config.env, self.curriculum.range_deg, self.aids_on))
         self.obs = np.zeros((config.env.num_envs, self.spec.size), np.float32)
         self.step = 0
         self.next_eval, self.next_ckpt = config.eval_every_steps, config.checkpoint_every_steps
@@ -208,6 +209,9 @@ class TrainingRun:
         self.step += steps
         if self.curriculum.maybe_widen(self.step):
             self.env.set_psi_t_range(*self.curriculum.range_deg)
+        if not self.aids_on and self.progress >= self.cfg.env.aids_from:
+            self.env.set_training_aids(*training_aids(self.cfg.env))
+            self.aids_on = True
 
     def pause_if_asked(self, algorithm_state: AlgorithmState) -> None:
         """On a stop request (or at ``stop_at_steps``) write the checkpoint and leave with exit

@@ -18,13 +18,13 @@ Episode end, checked after every physics step (the state then stays where it end
 from __future__ import annotations
 
 import math
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, replace
 from typing import Any
 
 import numpy as np
 
 from ds_sim.actions import ActionMap
-from ds_sim.config import EnvConfig, ScenarioRanges
+from ds_sim.config import EnvConfig, MovingTarget, ScenarioRanges
 from ds_sim.dynamics import STATE_NAMES, AeroControls, Kinematics, energy, euler_step, harvest_rate, load_factor
 from ds_sim.episode_state import EpisodeState
 from ds_sim.kernel import advance_logistic
@@ -96,6 +96,14 @@ class SoaringBatch:
         """Curriculum hook: missions sampled from now on use ``ranges``."""
         ranges.validate()
         self.ranges = ranges
+
+    def set_training_aids(self, obs_noise: float, moving_target: MovingTarget | None) -> None:
+        """Training hook: observation noise from the next observation on, and the moving-target
+        share of the missions sampled from now on (``EnvConfig.obs_noise``, ``moving_target``)."""
+        config = replace(self.config, obs_noise=obs_noise, moving_target=moving_target)
+        config.validate()
+        self.config = config
+        self._moving = self._moving or moving_target is not None
 
     def reset_slots(self, index: np.ndarray, options: dict[str, Any] | None = None) -> None:
         """Start new episodes in the slots ``index`` (options pin values, one slot only)."""

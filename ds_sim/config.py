@@ -147,6 +147,7 @@ class MovingTarget:
 
     speed_range: tuple[float, float] = (0.0, 16.0)
     heading_range_deg: tuple[float, float] = (-90.0, 90.0)
+    fraction: float = 1.0  # share of episodes whose target moves; the others are static (a training aid)
 
 
 @dataclass(frozen=True)
@@ -264,6 +265,8 @@ class EnvConfig:
             raise ValueError("obs_clip must be > 0")
         if self.moving_target is not None and self.moving_target.speed_range[0] < 0:
             raise ValueError("moving_target speeds must be >= 0 m/s")
+        if self.moving_target is not None and not 0.0 < self.moving_target.fraction <= 1.0:
+            raise ValueError(f"moving_target.fraction must lie in (0, 1], got {self.moving_target.fraction}")
 
     def to_dict(self) -> dict[str, Any]:
         """Plain-data form (JSON-ready), stored in checkpoints."""

@@ -71,7 +71,7 @@ class Scenario:
     target_vy: np.ndarray
     bank: np.ndarray
     lift_coefficient: np.ndarray
-    oversampled: np.ndarray  # bool: drawn from the weak-wind or psi_t-edge share, not uniformly
+    oversampled: np.ndarray  # bool: drawn from the weak-wind, psi_t-edge or moving-target share, not uniformly
 
 
 def _lerp(bounds: tuple[float, float], unit: np.ndarray) -> np.ndarray:
@@ -111,10 +111,17 @@ def sample_scenarios(config: EnvConfig, draws: np.ndarray, ranges: ScenarioRange
     bearing = psi_w + psi_t
     d_t = config.resolved_target_distance
     if config.moving_target is not None:
-        speed = _lerp(config.moving_target.speed_range, d[Draw.TARGET_SPEED])
+        # the speed draw also picks the moving share: below ``fraction`` it moves, and the draw
+        # rescaled to [0, 1) sets its speed (fraction 1: every target, the draw as it is)
+        share = config.moving_target.fraction
+        moves = d[Draw.TARGET_SPEED] < share
+        speed = np.where(moves, _lerp(config.moving_target.speed_range, np.minimum(d[Draw.TARGET_SPEED] / share, 1.0)),
+                         0.0)
         heading = bearing + np.radians(_lerp(config.moving_target.heading_range_deg, d[Draw.TARGET_HEADING]))
+        aid = moves if share < 1.0 else np.zeros_like(moves)  # a moving share is a training aid
     else:
         speed, heading = np.zeros_like(bearing), bearing
+        aid = np.zeros_like(bearing, dtype=bool)
     return Scenario(
         wind=WindParams(w_ref, delta, z0, psi_w),
         psi_t=psi_t,
@@ -125,7 +132,7 @@ def sample_scenarios(config: EnvConfig, draws: np.ndarray, ranges: ScenarioRange
         target_vy=speed * np.sin(heading),
         bank=np.radians(_lerp(r.phi0_range_deg, d[Draw.PHI0])),
         lift_coefficient=_lerp(r.cl0_range, d[Draw.CL0]),
-        oversampled=weak | (d[Draw.PSI_T_EDGE] < r.psi_t_edge_fraction),
+        oversampled=weak | (d[Draw.PSI_T_EDGE] < r.psi_t_edge_fraction) | aid,
     )
 
 

@@ -29,7 +29,7 @@ from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 
 from ds_sim.batch import SoaringBatch
-from ds_sim.config import EnvConfig, ScenarioRanges, make_config
+from ds_sim.config import EnvConfig, MovingTarget, ScenarioRanges, make_config
 from ds_sim.env import action_space, observation_space
 from ds_sim.render import RENDER_FPS, RENDER_MODES, FlightRenderer, check_render_mode, tile
 
@@ -62,6 +62,11 @@ class DynamicSoaringVectorEnv(VectorEnv):
     def set_scenario(self, ranges: ScenarioRanges) -> None:
         """Curriculum hook: episodes that start from now on sample from ``ranges``."""
         self.batch.set_scenario(ranges)
+
+    def set_training_aids(self, obs_noise: float, moving_target: MovingTarget | None) -> None:
+        """Training hook: observation noise (std on the normalised observation) from the next
+        step on, and the moving-target share of the episodes that start from now on."""
+        self.batch.set_training_aids(obs_noise, moving_target)
 
     def set_psi_t_range(self, low_deg: float, high_deg: float) -> None:
         """Curriculum hook: target directions of new episodes ~ U[low, high] deg."""

@@ -12,6 +12,7 @@ from gymnasium.utils.env_checker import check_env
 import ds_sim
 from ds_sim.config import MovingTarget, make_config
 from ds_sim.observations import MAGNITUDE_SCALES, OBSERVATION_SETS, observation_spec
+from ds_sim.scenario import DRAWS_PER_RESET, sample_scenarios
 
 ENV = "DynamicSoaring-v0"
 
@@ -203,6 +204,23 @@ def test_import_and_unrendered_env_load_no_matplotlib_torch_or_rclpy():
             "print(sorted(m for m in ('matplotlib', 'torch', 'rclpy') if m in sys.modules))")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout
     assert out.strip() == "[]"
+
+
+def test_a_moving_share_moves_that_share_and_keeps_the_draws_of_the_rest():
+    every = make_config(moving_target=MovingTarget((0.0, 16.0), (-180.0, 180.0)))
+    half = make_config(moving_target=MovingTarget((0.0, 16.0), (-180.0, 180.0), fraction=0.5))
+    static = make_config()
+    draws = np.random.default_rng(0).random((4000, DRAWS_PER_RESET))
+    a, b, c = (sample_scenarios(cfg, draws) for cfg in (every, half, static))
+    speed_b = np.hypot(b.target_vx, b.target_vy)
+    moving = speed_b > 0
+    assert 0.45 < moving.mean() < 0.55 and np.all(b.oversampled[moving]) and not np.any(a.oversampled)
+    assert np.allclose(speed_b[moving].mean(), 8.0, atol=0.5)  # speeds still uniform over [0, 16]
+    np.testing.assert_array_equal(b.state, c.state)  # the missions themselves are the same
+    np.testing.assert_array_equal(b.target_x, c.target_x)
+    assert np.all(np.hypot(a.target_vx, a.target_vy) >= 0) and np.hypot(a.target_vx, a.target_vy).mean() > 7.0
+    with pytest.raises(ValueError, match="fraction"):
+        make_config(moving_target=MovingTarget(fraction=0.0))
 
 
 def test_moving_target_moves():

@@ -99,11 +99,29 @@ def test_default_profile_is_the_noisy_sac_with_a_horizon_schedule():
     assert cfg.algorithm == "sac" and cfg.env.obs_scaling == "magnitude" and cfg.env.obs_noise == 0.1
     train_env = training_env_config(cfg.env, (0.0, 180.0))
     assert train_env.obs_noise == 0.1 and train_env.obs_scaling == "magnitude"
-    assert test_env_config(cfg.env).obs_noise == 0.0  # selection and test are noise-free
+    assert train_env.moving_target.fraction == 0.2
+    clean = training_env_config(cfg.env, (0.0, 180.0), aids=False)
+    assert clean.obs_noise == 0.0 and clean.moving_target is None
+    test = test_env_config(cfg.env)
+    assert test.obs_noise == 0.0 and test.moving_target is None  # selection and test: clean, static
     agent = SACAgent(8, apply_overrides(cfg, ["device=cpu", "network.actor_hidden=(8,8)",
                                               "network.critic_hidden=(8,8)"]))
     assert agent.set_horizon(0.39) == cfg.sac.gamma == 0.995
     assert agent.set_horizon(0.4) == cfg.sac.gamma_long == 0.998
+
+
+def test_training_aids_switch_on_at_their_fraction_of_the_run(tmp_path):
+    from ds_policy.run import TrainingRun
+
+    cfg = apply_overrides(PROFILES["tiny"], ["total_steps=1000", "env.obs_noise=0.1", "env.aids_from=0.5",
+                                             "env.moving_target_fraction=0.5", "tensorboard=false"])
+    run = TrainingRun(cfg, tmp_path / "run", "test")
+    batch = run.env.batch
+    assert batch.config.obs_noise == 0.0 and batch.config.moving_target is None and not run.aids_on
+    run.advance(400)
+    assert batch.config.obs_noise == 0.0
+    run.advance(100)
+    assert run.aids_on and batch.config.obs_noise == 0.1 and batch.config.moving_target.fraction == 0.5
 
 
 def test_polyak_update_moves_targets_by_tau():
