@@ -64,8 +64,8 @@ def checks_table(checks: dict[str, Any]) -> list[str]:
     for name, c in checks.items():
         met = {True: "yes", False: "**no**", None: "-"}[c["met"]]
         if "cells" in c:
-            listed = ", ".join(f"({v:g} m/s, {h:g} deg)" for v, h in c["cells"]) or "none"
-            lines.append(f"| {name} | none | {c['of']} cells | {listed} | | {met} |")
+            listed = ", ".join(f"({v:g} m/s, {h:g} deg): {k}/{t}" for v, h, k, t in c["cells"]) or "none"
+            lines.append(f"| {name} | none | {c['of']} cells | | {listed} | {met} |")
             continue
         bar = "-" if c["target"] is None else f">= {100 * c['target']:.0f} %"
         lines.append(f"| {name} | {bar} | {c['trials']} | {_pct(c['success_rate'])} "

@@ -29,7 +29,7 @@ TRAINERS: dict[str, Trainer] = {"ppo": train_ppo, "sac": train_sac}
 def parse_args(argv: list[str] | None) -> argparse.Namespace:
     parser = argparse.ArgumentParser(prog="python -m ds_policy.train", description=__doc__,
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--config", default="ppo", choices=sorted(PROFILES), help="training profile")
+    parser.add_argument("--config", default="default", choices=sorted(PROFILES), help="training profile (default: the shipped default policy's)")
     parser.add_argument("--run-dir", type=Path, default=None, help="output directory (default runs/<config>)")
     parser.add_argument("--resume", action="store_true", help="continue from <run-dir>/last.ckpt")
     parser.add_argument("--init-from", type=Path, default=None,

@@ -215,7 +215,8 @@ def test_policy_card_shows_robustness_and_compares_the_shipped_policies(tmp_path
     assert main(["--policy", str(path), "--suite", "test", "--out", str(report), "--episodes", "8"]) == 0
     checks = {"noise sigma = 0.1": {"trials": 500, "success_rate": 0.96, "ci_low": 0.94, "ci_high": 0.97,
                                     "crashes": 15, "timeouts": 5, "target": 0.95, "met": True},
-              "moving-target cells where crashes outnumber timeouts": {"cells": [[16.0, 90.0]], "of": 25, "met": False}}
+              "moving-target cells where crashes outnumber timeouts": {"cells": [[16.0, 90.0, 7, 2]], "of": 25,
+                                                                       "met": False}}
     robust = tmp_path / "robust"
     robust.mkdir()
     (robust / "report.json").write_text(json.dumps({"command": "python -m ds_mission.evaluate --suite generalization",
@@ -231,7 +232,7 @@ def test_policy_card_shows_robustness_and_compares_the_shipped_policies(tmp_path
     assert card_main([str(path), "--report", str(report), "--robustness", str(robust), "--out", str(out)]) == 0
     md = out.with_suffix(".md").read_text()
     assert "## Robustness" in md and "| noise sigma = 0.1 | >= 95 % | 500 | 96.0 %" in md
-    assert "(16 m/s, 90 deg)" in md and "**no**" in md
+    assert "(16 m/s, 90 deg): 7/2" in md and "**no**" in md
     assert "| `ppo.pt` | PPO | 200.0 M | 10 | 97.7 % | 74.0 % |" in md  # the comparison row
     assert "Git commit of the training code" in md
     assert json.loads(out.with_suffix(".json").read_text())["checks"] == checks

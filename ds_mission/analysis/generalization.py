@@ -223,8 +223,8 @@ def robustness_checks(by_sweep: dict[str, list[CellResult]], g: GeneralizationSe
     speed, heading = g.check_intercept
     checks[f"moving target {speed:g} m/s at {heading:g} deg (downwind)"] = pooled_check(
         [r for r in by_sweep["moving_target"] if np.allclose(r.cell.key, (speed, heading))], None)
-    crashing = [list(r.cell.key) for r in by_sweep["moving_target"]
-                if r.episodes.is_("crash").sum() > r.episodes.is_("timeout").sum()]
+    crashing = [[*r.cell.key, int(r.episodes.is_("crash").sum()), int(r.episodes.is_("timeout").sum())]
+                for r in by_sweep["moving_target"] if r.episodes.is_("crash").sum() > r.episodes.is_("timeout").sum()]
     checks["moving-target cells where crashes outnumber timeouts"] = {
         "cells": crashing, "of": len(by_sweep["moving_target"]), "met": not crashing}
     return checks
