@@ -2,7 +2,7 @@
 
     OMP_NUM_THREADS=1 python benchmarks/train_throughput.py [--profiles ppo sac paper] [--threads 1]
     python benchmarks/train_throughput.py --log runs/ppo/log.csv     # minutes to 50/90/95/97/98 % SR
-    python benchmarks/train_throughput.py --log A/log.csv B/log.csv --plot sr.png   # SR against minutes
+    python benchmarks/train_throughput.py --log A/log.csv B/log.csv --plot sr.png [--card P.json]  # SR against minutes
 
 For PPO: environment decision steps/s while collecting a rollout, gradient updates/s (one update
 = one minibatch step of actor and critic) and the resulting end-to-end steps/s of an iteration.
@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import argparse
 import csv
+import json
 import math
 import time
 from pathlib import Path
@@ -105,8 +106,9 @@ def milestones(log_path: Path) -> None:
             print(f"  {level:.0%}: {float(hit['minutes']):.1f} min, {int(float(hit['step'])) / 1e6:.1f} M steps")
 
 
-def plot_curves(logs: list[Path], out: Path) -> None:
-    """Selection SR against minutes of training, one line per log (named by its run directory)."""
+def plot_curves(logs: list[Path], out: Path, cards: list[Path] = ()) -> None:
+    """Selection SR against minutes of training, one line per log (named by its run directory)
+    and per policy card (its ``selection_evaluations``: for a staged policy, its last stage's)."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -117,6 +119,10 @@ def plot_curves(logs: list[Path], out: Path) -> None:
         rows = evaluations(path)
         ax.plot([float(r["minutes"]) for r in rows], [100 * float(r["eval_success"]) for r in rows], marker=".",
                 label=path.parent.name)
+    for path in cards:
+        rows = json.loads(path.read_text())["selection_evaluations"]
+        ax.plot([r["minutes"] for r in rows], [100 * r["success_rate"] for r in rows], marker=".",
+                label=f"{path.stem}.pt (card)")
     for level in (95, 97, 98):
         ax.axhline(level, color="0.8", lw=0.8, zorder=0)
     ax.set_xlabel("minutes of training (wall time)")
@@ -135,12 +141,14 @@ def main() -> None:
     parser.add_argument("--seconds", type=float, default=3.0)
     parser.add_argument("--log", type=Path, nargs="*", default=[], help="training logs to read milestones from")
     parser.add_argument("--plot", type=Path, default=None, help="with --log: draw SR against minutes into this PNG")
+    parser.add_argument("--card", type=Path, nargs="*", default=[],
+                        help="with --plot: policy cards (JSON) whose selection evaluations to draw too")
     args = parser.parse_args()
     torch.set_num_threads(args.threads)
     for path in args.log:
         milestones(path)
     if args.plot is not None and args.log:
-        plot_curves(args.log, args.plot)
+        plot_curves(args.log, args.plot, args.card)
     if args.log:
         return
     print(f"torch threads: {args.threads}")
