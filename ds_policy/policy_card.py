@@ -1,6 +1,6 @@
 """A shipped policy's card: how it was trained and how it does, as Markdown and JSON.
 
-    python -m ds_policy.policy_card ds_policy/policies/default.pt --report DIR --out ds_policy/policies/default \
+    python -m ds_policy.policy_card ds_policy/policies/ppo.pt --report DIR --out ds_policy/policies/ppo \
         [--stages runs/default]
 
 ``DIR`` is the output of ``python -m ds_mission.evaluate --policy <file> --suite test --out DIR``;

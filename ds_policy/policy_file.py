@@ -32,6 +32,9 @@ FORMAT_NAME = "soaring-autopilot-policy"
 FORMAT_VERSION = 1
 METADATA_FILE = "metadata.json"
 POLICY_DIR = Path(__file__).resolve().parent / "policies"
+# the shipped policy that "default" names (the stack, the evaluator and the tools fly it when no
+# policy is given); the files themselves are named by what they are (docs/training.md)
+DEFAULT_POLICY = "ppo"
 REQUIRED_KEYS = ("format", "format_version", "algorithm", "observation_set", "observation", "reward",
                  "action_map", "env_config")
 
@@ -81,9 +84,15 @@ def _plain(value: Any) -> Any:
     raise TypeError(f"not JSON-serialisable: {type(value).__name__}")
 
 
+def default_policy_path() -> Path:
+    """The file the name ``"default"`` stands for: ``policies/<DEFAULT_POLICY>.pt``."""
+    return POLICY_DIR / f"{DEFAULT_POLICY}.pt"
+
+
 def resolve_policy_path(name_or_path: str | Path) -> Path:
-    """``"default"`` (or any name of a shipped policy) -> its file; else the path itself."""
-    text = str(name_or_path)
+    """``"default"`` (the shipped policy ``DEFAULT_POLICY`` names) or any name of a shipped policy
+    -> its file; else the path itself."""
+    text = DEFAULT_POLICY if str(name_or_path) == "default" else str(name_or_path)
     shipped = POLICY_DIR / f"{text}.pt"
     if "/" not in text and not text.endswith(".pt") and shipped.exists():
         return shipped

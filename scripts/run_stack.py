@@ -31,7 +31,7 @@ from ds_mission.exit_codes import INTERRUPTED, ArgumentParser, fail
 from ds_mission.stack import StackConfig, StackError, fly, preflight
 from ds_msgs_py.ros_env import run_domain_id
 from ds_msgs_py.topics import Status
-from ds_policy.policy_file import POLICY_DIR
+from ds_policy.policy_file import default_policy_path
 
 
 def json_object(text: str) -> dict[str, Any]:
@@ -140,8 +140,8 @@ class Progress:
 
 def main(argv: list[str] | None = None) -> int:
     args = parse_args(argv)
-    if args.policy == "default" and not (POLICY_DIR / "default.pt").exists():
-        return fail("run_stack", f"the shipped policy {POLICY_DIR / 'default.pt'} does not exist yet (no trained "
+    if args.policy == "default" and not default_policy_path().exists():
+        return fail("run_stack", f"the shipped default policy {default_policy_path()} does not exist yet (no trained "
                     "policy has been shipped); fly another one with --policy PATH")
     stack = stack_config(args)
     try:

@@ -28,12 +28,12 @@ from ds_mission.bag import read_bag
 from ds_mission.stack import MODULES, Monitor, ProcessGroup, StackConfig, node_configs
 from ds_msgs_py.topics import STATE_LABELS
 from ds_msgs_py.node_tools import make_executor
-from ds_policy.policy_file import load_policy
+from ds_policy.policy_file import default_policy_path, load_policy
 from ds_sim.config import EnvConfig, make_config
 from ds_sim.env import DynamicSoaringEnv
 
 REPO = Path(__file__).resolve().parents[1]
-SHIPPED = REPO / "ds_policy" / "policies" / "default.pt"
+SHIPPED = default_policy_path()
 LONG = ["--seed", "3", "--options", json.dumps({"state": {"z": 60.0}}), "--max-decisions", "2000",
         "--mode", "realtime", "--rtf", "2"]  # up to a minute of wall clock: long enough to act on
 SHORT = ["--seed", "3", "--options", json.dumps({"state": {"z": 20.0}}), "--max-decisions", "120",

@@ -116,7 +116,7 @@ def first_success(policy, seeds=range(40)):
     pytest.fail(f"{policy} succeeds on none of the seeds {seeds} in the env: a policy problem, not the stack's")
 
 
-@pytest.mark.skipif(not SHIPPED.exists(), reason="ds_policy/policies/default.pt is not shipped yet (training)")
+@pytest.mark.skipif(not SHIPPED.exists(), reason="the default policy is not shipped yet (training)")
 def test_shipped_policy_flies_the_mission(tmp_path):
     seed, env = first_success(SHIPPED)
     proc, result = run_stack(["--seed", seed, "--out", tmp_path], timeout=300)  # no --policy: the shipped one
@@ -134,7 +134,7 @@ def test_shipped_policy_flies_the_mission(tmp_path):
 @pytest.mark.skipif(SHIPPED.exists(), reason="the shipped policy exists")
 def test_missing_shipped_policy_is_a_clear_error():
     proc = run_script(["scripts/run_stack.py", "--no-record"], 60)
-    assert proc.returncode == 2 and "default.pt does not exist yet" in proc.stdout and "--policy" in proc.stdout
+    assert proc.returncode == 2 and "does not exist yet" in proc.stdout and "--policy" in proc.stdout
 
 
 def test_replay_into_a_recorder_gives_the_same_messages(process_flight, tmp_path):
