@@ -193,6 +193,7 @@ PROFILES: dict[str, TrainConfig] = {
     # the psi_t ends sampled harder, the learning rate annealed to 1e-5.
     "fast": TrainConfig(
         total_steps=150_000_000,
+        threads=2,  # alone on the 2 cores it ran at ~63 k steps/s (docs/performance.md)
         env=EnvSettings(weak_wind_fraction=0.4, psi_t_edge_fraction=0.5),
         ppo=PPOConfig(final_learning_rate=1e-5, long_horizon_from=0.2),
     ),
