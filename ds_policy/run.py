@@ -133,6 +133,7 @@ class TrainingRun:
         self.late, self.snapshots = resume["late"], resume["snapshots"]
         self._return, self._length = resume["episode_return"], resume["episode_length"]
         self.continue_stages(resume)
+        self._apply_aids_if_due()
 
     def continue_stages(self, source: dict[str, Any]) -> None:
         """Carry the stage list, wall time and torch RNG of ``source`` (this run's own checkpoint,
@@ -209,6 +210,12 @@ class TrainingRun:
         self.step += steps
         if self.curriculum.maybe_widen(self.step):
             self.env.set_psi_t_range(*self.curriculum.range_deg)
+        self._apply_aids_if_due()
+
+    def _apply_aids_if_due(self) -> None:
+        """Switch the training env's observation noise and moving targets on once the run has
+        passed ``env.aids_from`` (also right after a resume, so a resumed run sees what the
+        uninterrupted one saw)."""
         if not self.aids_on and self.progress >= self.cfg.env.aids_from:
             self.env.set_training_aids(*training_aids(self.cfg.env))
             self.aids_on = True

@@ -196,6 +196,7 @@ class ScenarioRanges:
 
 WIND_MODELS = ("logistic", "modulated", "log", "linear")
 REWARDS = ("rwd1", "rwd2", "rwd3", "rwd4")
+OBS_SCALINGS = ("magnitude", "reference")  # ds_sim.observations says what each divides by
 
 
 @dataclass(frozen=True)
@@ -259,8 +260,8 @@ class EnvConfig:
             raise ValueError("z_min must be finite")
         if not (math.isfinite(self.obs_noise) and self.obs_noise >= 0):
             raise ValueError(f"obs_noise must be >= 0, got {self.obs_noise}")
-        if self.obs_scaling not in ("magnitude", "reference"):
-            raise ValueError(f"obs_scaling must be magnitude or reference, got {self.obs_scaling!r}")
+        if self.obs_scaling not in OBS_SCALINGS:
+            raise ValueError(f"obs_scaling must be one of {OBS_SCALINGS}, got {self.obs_scaling!r}")
         if not self.obs_clip > 0:
             raise ValueError("obs_clip must be > 0")
         if self.moving_target is not None and self.moving_target.speed_range[0] < 0:

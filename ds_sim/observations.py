@@ -38,7 +38,6 @@ from ds_sim.wind import WindSample
 
 ALTITUDE_SCALE = 5.0  # m
 SHEAR_SCALE = 20.0 / (4.0 * 0.55)  # 1/s
-OBS_SCALINGS = ("magnitude", "reference")
 # typical magnitude (RMS over test-distribution flights, rounded) of each raw feature, SI units
 MAGNITUDE_SCALES: dict[str, float] = {
     "dx_e": 256.0, "dy_e": 256.0, "dx_g": 256.0, "dy_g": 256.0,  # m
@@ -59,7 +58,7 @@ class ObservationSpec:
     features: tuple[str, ...]
     scales: tuple[float, ...]
     clip: float
-    scaling: str = "reference"  # one of OBS_SCALINGS: how ``scales`` were chosen
+    scaling: str = "reference"  # one of ds_sim.config.OBS_SCALINGS: how ``scales`` were chosen
 
     @property
     def size(self) -> int:

@@ -115,8 +115,7 @@ def sample_scenarios(config: EnvConfig, draws: np.ndarray, ranges: ScenarioRange
         # rescaled to [0, 1) sets its speed (fraction 1: every target, the draw as it is)
         share = config.moving_target.fraction
         moves = d[Draw.TARGET_SPEED] < share
-        speed = np.where(moves, _lerp(config.moving_target.speed_range, np.minimum(d[Draw.TARGET_SPEED] / share, 1.0)),
-                         0.0)
+        speed = np.where(moves, _lerp(config.moving_target.speed_range, d[Draw.TARGET_SPEED] / share), 0.0)
         heading = bearing + np.radians(_lerp(config.moving_target.heading_range_deg, d[Draw.TARGET_HEADING]))
         aid = moves if share < 1.0 else np.zeros_like(moves)  # a moving share is a training aid
     else:

@@ -175,10 +175,13 @@ def _run(tmp_path, name, *overrides, resume=False, algorithm_profile="tiny"):
         return stop.code
 
 
-@pytest.mark.parametrize("algorithm", ["ppo", "sac"])
-def test_resume_continues_exactly(tmp_path, algorithm):
+AIDS = ["env.obs_noise=0.1", "env.aids_from=0.25", "env.moving_target_fraction=0.5"]  # on before the pause
+
+
+@pytest.mark.parametrize("algorithm, extra", [("ppo", []), ("sac", []), ("sac", AIDS)])
+def test_resume_continues_exactly(tmp_path, algorithm, extra):
     overrides = [f"algorithm={algorithm}", "total_steps=8192", "eval_every_steps=100000000",
-                 "checkpoint_every_steps=100000000", "sac.warmup_steps=1024"]
+                 "checkpoint_every_steps=100000000", "sac.warmup_steps=1024", *extra]
     assert _run(tmp_path, "whole", *overrides) == 0
     assert _run(tmp_path, "split", *overrides, "stop_at_steps=4096") == 130
     assert _run(tmp_path, "split", "stop_at_steps=0", resume=True) == 0

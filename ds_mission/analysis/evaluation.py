@@ -14,7 +14,7 @@ from typing import Any, Union
 import numpy as np
 import torch
 
-from ds_policy.policy_file import load_policy, resolve_policy_path
+from ds_policy.policy_file import load_policy, resolve_policy_path, spec_from_metadata
 from ds_mission.analysis.statistics import BinnedRates, Map2D, binned_mean_2d, binned_rates, rate_summary
 from ds_sim.config import EnvConfig, make_config
 from ds_sim.observations import observation_spec
@@ -70,7 +70,7 @@ def evaluation_config(policy: PolicyHandle, base: EnvConfig | None = None, **ove
     ``overrides``; refuses a policy whose stored observation scaling differs from the
     environment's (it would see wrongly scaled inputs)."""
     if policy.metadata is not None:
-        overrides.setdefault("obs_scaling", policy.metadata["observation"].get("scaling", "reference"))
+        overrides.setdefault("obs_scaling", spec_from_metadata(policy.metadata).scaling)
     config = make_config(base, observation_set=policy.observation_set, **overrides)
     if policy.metadata is not None:
         stored = policy.metadata["observation"]
