@@ -106,6 +106,10 @@ class SACConfig:
     # policy from 92.6 % to 96.2 % as a second stage
     long_horizon_from: float = 1.0
     gamma_long: float = 0.998
+    # the actor's and critics' learning rate falls linearly to final_learning_rate over the run's
+    # last (1 - anneal_from) share (1: constant, as in the paper)
+    anneal_from: float = 1.0
+    final_learning_rate: float = 3e-5
     tau: float = 0.005
     target_entropy: float = -2.0
     initial_alpha: float = 0.2
@@ -166,18 +170,20 @@ def _sac_paper() -> TrainConfig:
 
 
 def _sac_default() -> TrainConfig:
-    """The shipped default: the 2-core SAC (below) in one run, gamma 0.995 while the curriculum
-    widens and 0.998 from 40 % of the steps; from half-way, sigma = 0.1 observation noise and a
-    fifth of the targets moving (up to 16 m/s, any heading). With the noise from the start the
-    same run was at 2 % selection SR after 2 M steps (the `sac` profile without it: 50 %)."""
+    """The shipped default: the 2-core SAC (below) in one run with 2x128 networks (an update
+    takes ~6.5 ms on one thread against ~14 ms at 2x256, docs/performance.md), gamma 0.995
+    while the curriculum widens and 0.998 from 40 % of the run, the learning rate annealed to
+    3e-5 over the last 40 %, and a fifth of the targets moving (up to 16 m/s, any heading) from
+    half-way. No observation noise: sigma = 0.1 on the training observation, from the start or
+    from half-way, broke SAC training (docs/training.md)."""
     return TrainConfig(
         algorithm="sac",
-        total_steps=16_000_000,
+        total_steps=28_000_000,
         budget_minutes=175.0,
-        env=EnvSettings(num_envs=64, obs_noise=0.1, moving_target_fraction=0.2, aids_from=0.5),
+        env=EnvSettings(num_envs=64, moving_target_fraction=0.2, aids_from=0.5),
         curriculum=CurriculumConfig(window=300),
-        network=NetworkConfig(actor_hidden=(256, 256), critic_hidden=(256, 256), activation="leaky_relu"),
-        sac=SACConfig(long_horizon_from=0.4),
+        network=NetworkConfig(actor_hidden=(128, 128), critic_hidden=(128, 128), activation="leaky_relu"),
+        sac=SACConfig(long_horizon_from=0.4, anneal_from=0.6),
         eval_every_steps=1_000_000,
         checkpoint_every_steps=500_000,
     )

@@ -91,6 +91,17 @@ class SACAgent:
         self.gamma = self.cfg.gamma_long if fraction_done >= self.cfg.long_horizon_from else self.cfg.gamma
         return self.gamma
 
+    def set_learning_rate(self, fraction_done: float) -> float:
+        """The actor's and critics' learning rate at this point of the run: ``learning_rate``,
+        then linear to ``final_learning_rate`` from ``anneal_from`` to the end."""
+        c = self.cfg
+        share = 0.0 if c.anneal_from >= 1.0 else max(0.0, fraction_done - c.anneal_from) / (1.0 - c.anneal_from)
+        lr = c.learning_rate + (c.final_learning_rate - c.learning_rate) * min(1.0, share)
+        for opt in (self.actor_opt, self.critic_opt):
+            for group in opt.param_groups:
+                group["lr"] = lr
+        return lr
+
     def _clip(self, params: Any) -> None:
         if self.cfg.max_grad_norm > 0:
             nn.utils.clip_grad_norm_(params, self.cfg.max_grad_norm)
@@ -175,6 +186,7 @@ def train_sac(cfg: TrainConfig, run: TrainingRun, resume: dict[str, Any] | None,
         return {"agent": agent.state_dict(), "buffer": buffer, "rng": rng, "updates": updates, "debt": debt}
 
     stats: dict[str, float] = {}
+    lr = c.learning_rate
     window_start, window_steps = time.time(), 0
     while not run.done:
         run.pause_if_asked(algorithm_state)
@@ -193,6 +205,7 @@ def train_sac(cfg: TrainConfig, run: TrainingRun, resume: dict[str, Any] | None,
         window_steps += env.num_envs
         if run.step + env.num_envs >= c.warmup_steps:
             agent.set_horizon(run.progress)
+            lr = agent.set_learning_rate(run.progress)
             debt += c.updates_per_env_step
             while debt >= 1.0:
                 stats = agent.update(buffer.sample(c.batch_size, rng, agent.device))
@@ -205,7 +218,7 @@ def train_sac(cfg: TrainConfig, run: TrainingRun, resume: dict[str, Any] | None,
         if now - window_start >= cfg.log_every_seconds or not np.isnan(eval_sr):
             speed = window_steps / max(now - window_start, 1e-9)
             losses = {k: stats.get(k, float("nan")) for k in ("critic_loss", "actor_loss", "alpha", "entropy")}
-            run.log_iteration(speed, eval_sr, {"updates": updates, "gamma": agent.gamma, **losses},
+            run.log_iteration(speed, eval_sr, {"updates": updates, "gamma": agent.gamma, "learning_rate": lr, **losses},
                               f"alpha {losses['alpha']:.3f}  gamma {agent.gamma:g}")
             window_start, window_steps = now, 0
         run.checkpoint_if_due(algorithm_state)

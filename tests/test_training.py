@@ -91,14 +91,14 @@ def test_return_scaler_and_replay_buffer_shapes():
     assert batch["obs"].shape == (5, 3)
 
 
-def test_default_profile_is_the_noisy_sac_with_a_horizon_schedule():
+def test_default_profile_is_the_sac_with_horizon_and_learning_rate_schedules():
     from ds_policy.config import test_env_config, training_env_config
     from ds_policy.sac import SACAgent
 
     cfg = PROFILES["default"]
-    assert cfg.algorithm == "sac" and cfg.env.obs_scaling == "magnitude" and cfg.env.obs_noise == 0.1
+    assert cfg.algorithm == "sac" and cfg.env.obs_scaling == "magnitude" and cfg.env.obs_noise == 0.0
     train_env = training_env_config(cfg.env, (0.0, 180.0))
-    assert train_env.obs_noise == 0.1 and train_env.obs_scaling == "magnitude"
+    assert train_env.obs_scaling == "magnitude"
     assert train_env.moving_target.fraction == 0.2
     clean = training_env_config(cfg.env, (0.0, 180.0), aids=False)
     assert clean.obs_noise == 0.0 and clean.moving_target is None
@@ -108,6 +108,12 @@ def test_default_profile_is_the_noisy_sac_with_a_horizon_schedule():
                                               "network.critic_hidden=(8,8)"]))
     assert agent.set_horizon(0.39) == cfg.sac.gamma == 0.995
     assert agent.set_horizon(0.4) == cfg.sac.gamma_long == 0.998
+    # the learning rate: constant to 60 % of the run, then linear to 3e-5 at the end
+    assert agent.set_learning_rate(0.6) == cfg.sac.learning_rate == 3e-4
+    assert np.isclose(agent.set_learning_rate(0.8), 0.5 * (3e-4 + 3e-5))
+    assert np.isclose(agent.set_learning_rate(1.0), cfg.sac.final_learning_rate)
+    assert agent.actor_opt.param_groups[0]["lr"] == agent.critic_opt.param_groups[0]["lr"] == agent.set_learning_rate(1.0)
+    assert SACAgent(8, apply_overrides(cfg, ["sac.anneal_from=1.0"])).set_learning_rate(1.0) == 3e-4
 
 
 def test_training_aids_switch_on_at_their_fraction_of_the_run(tmp_path):
