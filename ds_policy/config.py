@@ -26,6 +26,8 @@ class EnvSettings:
     weak_wind_range: tuple[float, float] = (6.0, 10.0)
     psi_t_edge_fraction: float = 0.3  # share of episodes at the ends of the psi_t range
     psi_t_edge_width: float = 0.3
+    far_target_fraction: float = 0.0  # share of static-target episodes with d_t ~ far_target_range (m)
+    far_target_range: tuple[float, float] = (300.0, 800.0)
     # reward weights of the harvest and progress terms (ds_sim.config.RewardWeights); on the
     # shipped policy's flights the harvest term at xi_edot = 0.02 is ~1/270 of the progress term
     # (scripts/reward_terms.py), at 5.0 about equal
@@ -256,6 +258,8 @@ def training_env_config(settings: EnvSettings, psi_t_range: tuple[float, float],
         weak_wind_range=settings.weak_wind_range,
         psi_t_edge_fraction=settings.psi_t_edge_fraction,
         psi_t_edge_width=settings.psi_t_edge_width,
+        far_target_fraction=settings.far_target_fraction,
+        far_target_range=settings.far_target_range,
         weights=_weights(settings),
         obs_scaling=settings.obs_scaling,
         obs_noise=obs_noise,

@@ -157,7 +157,9 @@ class ScenarioRanges:
     ``psi_t_range_deg`` is the target direction relative to the wind (0 = downwind); the
     curriculum changes it between episodes. ``weak_wind_fraction`` of episodes draw w_ref from
     ``weak_wind_range`` instead, and ``psi_t_edge_fraction`` draw psi_t from the outer
-    ``psi_t_edge_width`` of each end of the range (training aids; both 0 for the paper's test).
+    ``psi_t_edge_width`` of each end of the range, and ``far_target_fraction`` of the episodes
+    with a static target place it at d_t ~ U[far_target_range] m instead of the config's d_t
+    (training aids; all 0 for the paper's test).
     """
 
     psi_t_range_deg: tuple[float, float] = (0.0, 180.0)
@@ -176,6 +178,8 @@ class ScenarioRanges:
     weak_wind_range: tuple[float, float] = (6.0, 10.0)
     psi_t_edge_fraction: float = 0.0
     psi_t_edge_width: float = 0.3
+    far_target_fraction: float = 0.0
+    far_target_range: tuple[float, float] = (300.0, 800.0)
 
     def validate(self) -> None:
         for f in fields(self):
@@ -189,7 +193,9 @@ class ScenarioRanges:
             raise ValueError("wind speeds must be >= 0 m/s")
         if self.delta_range[0] <= 0:
             raise ValueError(f"delta must be > 0 m, got range {self.delta_range}")
-        for name in ("weak_wind_fraction", "psi_t_edge_fraction", "psi_t_edge_width"):
+        if self.far_target_range[0] <= 0:
+            raise ValueError(f"far targets must lie > 0 m away, got range {self.far_target_range}")
+        for name in ("weak_wind_fraction", "psi_t_edge_fraction", "psi_t_edge_width", "far_target_fraction"):
             if not 0.0 <= getattr(self, name) <= 1.0:
                 raise ValueError(f"ScenarioRanges.{name} must lie in [0, 1]")
 

@@ -40,7 +40,7 @@ class Draw(IntEnum):
     CL0 = 13
     PHI0 = 14
     TARGET_SPEED = 15
-    TARGET_HEADING = 16
+    TARGET_HEADING = 16  # for a static target: < far_target_fraction picks a far target, rescaled its d_t
 
 
 DRAWS_PER_RESET = len(Draw)
@@ -119,8 +119,13 @@ def sample_scenarios(config: EnvConfig, draws: np.ndarray, ranges: ScenarioRange
         heading = bearing + np.radians(_lerp(config.moving_target.heading_range_deg, d[Draw.TARGET_HEADING]))
         aid = moves if share < 1.0 else np.zeros_like(moves)  # a moving share is a training aid
     else:
+        moves = np.zeros_like(bearing, dtype=bool)
         speed, heading = np.zeros_like(bearing), bearing
         aid = np.zeros_like(bearing, dtype=bool)
+    # the heading draw, unused by a static target, picks the far-target share and sets its d_t
+    far = ~moves & (d[Draw.TARGET_HEADING] < r.far_target_fraction)
+    if far.any():
+        d_t = np.where(far, _lerp(r.far_target_range, d[Draw.TARGET_HEADING] / r.far_target_fraction), d_t)
     return Scenario(
         wind=WindParams(w_ref, delta, z0, psi_w),
         psi_t=psi_t,
@@ -131,7 +136,7 @@ def sample_scenarios(config: EnvConfig, draws: np.ndarray, ranges: ScenarioRange
         target_vy=speed * np.sin(heading),
         bank=np.radians(_lerp(r.phi0_range_deg, d[Draw.PHI0])),
         lift_coefficient=_lerp(r.cl0_range, d[Draw.CL0]),
-        oversampled=weak | (d[Draw.PSI_T_EDGE] < r.psi_t_edge_fraction) | aid,
+        oversampled=weak | (d[Draw.PSI_T_EDGE] < r.psi_t_edge_fraction) | aid | far,
     )
 
 

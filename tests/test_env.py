@@ -223,6 +223,26 @@ def test_a_moving_share_moves_that_share_and_keeps_the_draws_of_the_rest():
         make_config(moving_target=MovingTarget(fraction=0.0))
 
 
+def test_a_far_target_share_moves_only_static_targets_and_keeps_the_other_draws():
+    far = make_config(far_target_fraction=0.3, far_target_range=(300.0, 800.0))
+    both = make_config(far, moving_target=MovingTarget((0.0, 16.0), (-180.0, 180.0), fraction=0.5))
+    static = make_config()
+    draws = np.random.default_rng(0).random((4000, DRAWS_PER_RESET))
+    a, b, c = (sample_scenarios(cfg, draws) for cfg in (far, both, static))
+    d_a, d_b, d_c = (np.hypot(s.target_x, s.target_y) for s in (a, b, c))
+    moved = ~np.isclose(d_a, d_c)
+    assert 0.27 < moved.mean() < 0.33 and np.all(a.oversampled[moved]) and not np.any(c.oversampled)
+    assert 300.0 <= d_a[moved].min() and d_a[moved].max() <= 800.0 and abs(d_a[moved].mean() - 550.0) < 15.0
+    np.testing.assert_array_equal(a.state, c.state)  # the missions themselves are the same
+    np.testing.assert_allclose(np.arctan2(a.target_y, a.target_x), np.arctan2(c.target_y, c.target_x), atol=1e-12)
+    moving = np.hypot(b.target_vx, b.target_vy) > 0
+    assert np.allclose(d_b[moving], d_c[moving]) and not np.allclose(d_b[~moving], d_c[~moving])
+    with pytest.raises(ValueError, match="far_target_fraction"):
+        make_config(far_target_fraction=1.5)
+    with pytest.raises(ValueError, match="far targets"):
+        make_config(far_target_range=(0.0, 800.0))
+
+
 def test_moving_target_moves():
     env = gym.make(ENV, moving_target=MovingTarget(speed_range=(8.0, 8.0), heading_range_deg=(0.0, 0.0)))
     _, info0 = env.reset(seed=0)
