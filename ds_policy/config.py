@@ -172,20 +172,19 @@ def _sac_paper() -> TrainConfig:
 
 
 def _sac_default() -> TrainConfig:
-    """The shipped default: the 2-core SAC (below) in one run with 2x128 networks (an update
-    takes ~6.5 ms on one thread against ~14 ms at 2x256, docs/performance.md), gamma 0.995
-    while the curriculum widens and 0.998 from 40 % of the run, the learning rate annealed to
-    3e-5 over the last 40 %, and a fifth of the targets moving (up to 16 m/s, any heading) from
-    half-way. No observation noise: sigma = 0.1 on the training observation, from the start or
-    from half-way, broke SAC training (docs/training.md)."""
+    """The shipped default's recipe: the 2-core SAC (below) in one run, gamma 0.995 while the
+    curriculum widens and 0.998 from 40 % of the run, and a fifth of the targets moving (up to
+    16 m/s, any heading) from half-way. No observation noise: sigma = 0.1 on the training
+    observation, from the start or from half-way, broke SAC training; 2x128 networks, half the
+    update time, learned slower per minute (docs/training.md)."""
     return TrainConfig(
         algorithm="sac",
-        total_steps=28_000_000,
+        total_steps=16_000_000,
         budget_minutes=175.0,
         env=EnvSettings(num_envs=64, moving_target_fraction=0.2, aids_from=0.5),
         curriculum=CurriculumConfig(window=300),
-        network=NetworkConfig(actor_hidden=(128, 128), critic_hidden=(128, 128), activation="leaky_relu"),
-        sac=SACConfig(long_horizon_from=0.4, anneal_from=0.6),
+        network=NetworkConfig(actor_hidden=(256, 256), critic_hidden=(256, 256), activation="leaky_relu"),
+        sac=SACConfig(long_horizon_from=0.4),
         eval_every_steps=1_000_000,
         checkpoint_every_steps=500_000,
     )

@@ -91,7 +91,7 @@ def test_return_scaler_and_replay_buffer_shapes():
     assert batch["obs"].shape == (5, 3)
 
 
-def test_default_profile_is_the_sac_with_horizon_and_learning_rate_schedules():
+def test_default_profile_is_the_sac_with_a_horizon_schedule_and_moving_targets():
     from ds_policy.config import test_env_config, training_env_config
     from ds_policy.sac import SACAgent
 
@@ -108,12 +108,14 @@ def test_default_profile_is_the_sac_with_horizon_and_learning_rate_schedules():
                                               "network.critic_hidden=(8,8)"]))
     assert agent.set_horizon(0.39) == cfg.sac.gamma == 0.995
     assert agent.set_horizon(0.4) == cfg.sac.gamma_long == 0.998
-    # the learning rate: constant to 60 % of the run, then linear to 3e-5 at the end
-    assert agent.set_learning_rate(0.6) == cfg.sac.learning_rate == 3e-4
-    assert np.isclose(agent.set_learning_rate(0.8), 0.5 * (3e-4 + 3e-5))
-    assert np.isclose(agent.set_learning_rate(1.0), cfg.sac.final_learning_rate)
-    assert agent.actor_opt.param_groups[0]["lr"] == agent.critic_opt.param_groups[0]["lr"] == agent.set_learning_rate(1.0)
-    assert SACAgent(8, apply_overrides(cfg, ["sac.anneal_from=1.0"])).set_learning_rate(1.0) == 3e-4
+    assert agent.set_learning_rate(1.0) == cfg.sac.learning_rate == 3e-4  # constant, as in the paper
+    # the optional anneal: constant to anneal_from, then linear to final_learning_rate at the end
+    annealed = SACAgent(8, apply_overrides(cfg, ["device=cpu", "network.actor_hidden=(8,8)",
+                                                 "network.critic_hidden=(8,8)", "sac.anneal_from=0.6"]))
+    assert annealed.set_learning_rate(0.6) == 3e-4
+    assert np.isclose(annealed.set_learning_rate(0.8), 0.5 * (3e-4 + 3e-5))
+    assert np.isclose(annealed.set_learning_rate(1.0), cfg.sac.final_learning_rate)
+    assert annealed.actor_opt.param_groups[0]["lr"] == annealed.critic_opt.param_groups[0]["lr"] == pytest.approx(3e-5)
 
 
 def test_training_aids_switch_on_at_their_fraction_of_the_run(tmp_path):
