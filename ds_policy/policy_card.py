@@ -98,7 +98,10 @@ def card(policy_path: Path, report: dict[str, Any], report_dir: str,
     training = meta["training"]
     test = report["suites"]["test"]
     first = test["policies"][0]
-    stages = stages or [{"command": training["command"], "steps": training["steps"]}]
+    listed = training.get("stages") or []  # the command that started the (last) stage, not a resume
+    stages = stages or [{"command": listed[-1]["command"] if listed else training["command"], "steps": training["steps"]}]
+    resumed = [f"Paused and resumed on the way; last resumed with `{training['command']}`.", ""] \
+        if "--resume" in training["command"] else []
     total_steps = sum(s["steps"] for s in stages)
     steps_at_export = sum(s["steps"] for s in stages[:-1]) + training["steps"]
     numbers = {
@@ -122,6 +125,7 @@ def card(policy_path: Path, report: dict[str, Any], report_dir: str,
         "",
         *[f"{i + 1}. `{s['command']}` ({s['steps'] / 1e6:.1f} M steps)" for i, s in enumerate(stages)],
         "",
+        *resumed,
         f"Git commit of the training code: `{meta.get('git_commit')}`.",
         "",
         "## Test (the paper's test distribution, fixed seeds)",

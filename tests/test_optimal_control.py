@@ -155,3 +155,23 @@ def test_cycle_tracker_flies_a_mission_through_the_evaluation_path():
     again = run_batch(handle.act, evaluation_config(handle), [10], record=True).flight(0)
     for name in ("u", "z", "bank", "lift_coefficient"):
         np.testing.assert_array_equal(again[name], flight[name])
+
+
+def test_failure_feasibility_flies_the_planner_on_exactly_the_failed_missions(tmp_path):
+    """scripts/failure_feasibility.py: a stand-in that fails every mission hands all of them to
+    the planner, the table holds one row per mission with every controller's outcome; a policy
+    file that cannot be loaded exits 2 with one line."""
+    from ds_policy.stand_in import export_stand_in
+
+    policy = export_stand_in(tmp_path / "glide.pt")
+    cmd = [sys.executable, "scripts/failure_feasibility.py", "--policy", str(policy), "--episodes", "2",
+           "--seed", "5", "--out", str(tmp_path / "out")]
+    done = subprocess.run(cmd, capture_output=True, text=True, timeout=300)
+    assert done.returncode == 0, done.stderr
+    report = json.loads((tmp_path / "out" / "failures.json").read_text())
+    assert report["summary"]["failed_missions"] == 2 and [r["seed"] for r in report["missions"]] == [5, 6]
+    assert all(r[str(policy)] != "success" and r["cycle-tracker"] in ("success", "crash", "timeout")
+               for r in report["missions"])
+    assert "| 5 |" in (tmp_path / "out" / "failures.md").read_text()
+    bad = subprocess.run([*cmd[:3], str(tmp_path / "missing.pt"), *cmd[4:]], capture_output=True, text=True, timeout=120)
+    assert bad.returncode == 2 and len(bad.stderr.strip().splitlines()) == 1 and "missing.pt" in bad.stderr
