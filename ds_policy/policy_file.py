@@ -34,7 +34,7 @@ METADATA_FILE = "metadata.json"
 POLICY_DIR = Path(__file__).resolve().parent / "policies"
 # the shipped policy that "default" names (the stack, the evaluator and the tools fly it when no
 # policy is given); the files themselves are named by what they are (docs/training.md)
-DEFAULT_POLICY = "ppo"
+DEFAULT_POLICY = "fast"
 REQUIRED_KEYS = ("format", "format_version", "algorithm", "observation_set", "observation", "reward",
                  "action_map", "env_config")
 
