@@ -197,11 +197,13 @@ PROFILES: dict[str, TrainConfig] = {
     "ppo": TrainConfig(),
     # The fast recipe, one run: PPO with gamma 0.995 while the curriculum widens, then gamma 0.999
     # and GAE lambda 0.98 (what lifted the shipped PPO policy from 94 % to 97.7 %), weak wind and
-    # the psi_t ends sampled harder, the learning rate annealed to 1e-5.
+    # the psi_t ends sampled harder, a tenth of the static targets at 300-900 m, a fifth of the
+    # targets moving from half-way, the learning rate annealed to 1e-5.
     "fast": TrainConfig(
         total_steps=150_000_000,
-        threads=2,  # alone on the 2 cores it ran at ~63 k steps/s (docs/performance.md)
-        env=EnvSettings(weak_wind_fraction=0.4, psi_t_edge_fraction=0.5),
+        threads=2,  # alone on the 2 cores it ran at ~63-70 k steps/s (docs/performance.md)
+        env=EnvSettings(weak_wind_fraction=0.4, psi_t_edge_fraction=0.5, far_target_fraction=0.1,
+                        far_target_range=(300.0, 900.0), moving_target_fraction=0.2, aids_from=0.5),
         ppo=PPOConfig(final_learning_rate=1e-5, long_horizon_from=0.2),
     ),
     # Fine-tuning stage: full psi_t range, bigger batches, lower annealed learning rate.

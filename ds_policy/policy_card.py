@@ -91,11 +91,30 @@ def comparison(policy_path: Path, numbers: dict[str, Any]) -> list[str]:
     return lines
 
 
+def training_aids(env: dict[str, Any]) -> list[str]:
+    """The training aids of a run's ``EnvSettings`` (as stored in the policy's metadata), in words."""
+    aids = []
+    if env.get("weak_wind_fraction", 0) > 0:
+        aids.append(f"{env['weak_wind_fraction']:.0%} of the episodes with w_ref ~ U{list(env['weak_wind_range'])} m/s")
+    if env.get("psi_t_edge_fraction", 0) > 0:
+        aids.append(f"{env['psi_t_edge_fraction']:.0%} with psi_t from the ends of the curriculum's range")
+    if env.get("far_target_fraction", 0) > 0:
+        aids.append(f"{env['far_target_fraction']:.0%} of the static targets at d_t ~ U{list(env['far_target_range'])} m")
+    late = f" from {env.get('aids_from', 0):.0%} of the run on" if env.get("aids_from", 0) > 0 else ""
+    if env.get("moving_target_fraction", 0) > 0:
+        aids.append(f"{env['moving_target_fraction']:.0%} of the targets moving at U{list(env['moving_target_speed'])} m/s"
+                    f", headings U{list(env['moving_target_heading_deg'])} deg from the bearing{late}")
+    if env.get("obs_noise", 0) > 0:
+        aids.append(f"sigma = {env['obs_noise']:g} noise on the normalised observation{late}")
+    return aids
+
+
 def card(policy_path: Path, report: dict[str, Any], report_dir: str,
          stages: list[dict[str, Any]] | None = None, robustness: dict[str, Any] | None = None,
          robustness_dir: str = "") -> tuple[str, dict[str, Any]]:
     meta = read_metadata(policy_path)
     training = meta["training"]
+    aids = training_aids(training.get("config", {}).get("env", {}))
     test = report["suites"]["test"]
     first = test["policies"][0]
     listed = training.get("stages") or []  # the command that started the (last) stage, not a resume
@@ -126,6 +145,9 @@ def card(policy_path: Path, report: dict[str, Any], report_dir: str,
         *[f"{i + 1}. `{s['command']}` ({s['steps'] / 1e6:.1f} M steps)" for i, s in enumerate(stages)],
         "",
         *resumed,
+        f"Training aids (the paper reports none; selection and test are clean, static, at 512 m): "
+        f"{'; '.join(aids) if aids else 'none'}.",
+        "",
         f"Git commit of the training code: `{meta.get('git_commit')}`.",
         "",
         "## Test (the paper's test distribution, fixed seeds)",

@@ -240,3 +240,15 @@ def test_policy_card_shows_robustness_and_compares_the_shipped_policies(tmp_path
     assert card_main([str(path), "--report", str(report), "--stages-from", str(shipped / "ppo.json"),
                       "--out", str(again)]) == 0
     assert "1. `stage one`" in again.with_suffix(".md").read_text()
+
+
+def test_policy_card_names_the_training_aids():
+    from dataclasses import asdict
+
+    from ds_policy.config import PROFILES
+    from ds_policy.policy_card import training_aids
+
+    aids = training_aids(json.loads(json.dumps(asdict(PROFILES["fast"].env))))
+    assert len(aids) == 4 and "10% of the static targets at d_t ~ U[300.0, 900.0] m" in aids
+    assert aids[-1].startswith("20% of the targets moving") and aids[-1].endswith("from 50% of the run on")
+    assert training_aids(json.loads(json.dumps(asdict(PROFILES["paper"].env)))) == []
