@@ -119,9 +119,8 @@ def sample_scenarios(config: EnvConfig, draws: np.ndarray, ranges: ScenarioRange
         heading = bearing + np.radians(_lerp(config.moving_target.heading_range_deg, d[Draw.TARGET_HEADING]))
         aid = moves if share < 1.0 else np.zeros_like(moves)  # a moving share is a training aid
     else:
-        moves = np.zeros_like(bearing, dtype=bool)
         speed, heading = np.zeros_like(bearing), bearing
-        aid = np.zeros_like(bearing, dtype=bool)
+        moves = aid = np.zeros_like(bearing, dtype=bool)
     # the heading draw, unused by a static target, picks the far-target share and sets its d_t
     far = ~moves & (d[Draw.TARGET_HEADING] < r.far_target_fraction)
     if far.any():

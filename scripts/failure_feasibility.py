@@ -74,9 +74,9 @@ def main(argv: list[str] | None = None) -> int:
     print(f"{len(seeds)} missions failed by at least one policy; flying {PLANNER} on them", flush=True)
     planner = fly(PLANNER, seeds, args.chunk) if seeds else None
     names = [*args.policy, PLANNER]
+    first = outcomes[args.policy[0]]  # every policy flew the same missions: its draws name them
     rows = []
     for i, seed in enumerate(seeds):
-        first = outcomes[args.policy[0]]
         k = seed - args.seed
         row = {f: (int(getattr(first, f)[k]) if f == "seed" else float(getattr(first, f)[k])) for f in DRAW_FIELDS}
         row.update({n: str(outcomes[n].outcome[k]) for n in args.policy})
@@ -93,15 +93,14 @@ def main(argv: list[str] | None = None) -> int:
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     (out / "failures.json").write_text(json.dumps({"summary": summary, "missions": rows}, indent=1))
+    counts = ["| policy | failures | planner succeeds on |", "|---|---|---|"] + [
+        f"| {n} | {summary['policy_failures'][n]} | {summary['planner_successes_on_failures'][n]} |" for n in args.policy]
     lines = [f"# Failed test missions and the optimal-control planner\n", f"Command: `{summary['command']}`\n",
              f"{len(seeds)} of {args.episodes} test missions (seeds {args.seed}..{args.seed + args.episodes - 1}) "
              f"are failed by at least one policy. On each policy's failures the planner ({PLANNER}) succeeds on:\n",
-             "| policy | failures | planner succeeds on |", "|---|---|---|"]
-    for n in args.policy:
-        lines.append(f"| {n} | {summary['policy_failures'][n]} | {summary['planner_successes_on_failures'][n]} |")
-    lines += ["", table(rows, names), ""]
+             *counts, "", table(rows, names), ""]
     (out / "failures.md").write_text("\n".join(lines))
-    print("\n".join(lines[3:3 + 2 + len(args.policy)]))
+    print("\n".join(counts))
     return 0
 
 
