@@ -30,13 +30,12 @@ from pathlib import Path
 
 import ds_msgs_py  # noqa: F401  (loopback discovery before rclpy loads)
 import numpy as np
-import rclpy
 
 
 from ds_mission.replay import ObservationFeeder
 from ds_mission.stack import StackConfig, fly
 from ds_policy.stand_in import export_untrained
-from ds_msgs_py.node_tools import config_arguments, config_overrides, make_executor, spin_until
+from ds_msgs_py.node_tools import config_arguments, config_overrides, make_executor, ros_session, spin_until
 from ds_msgs_py.topics import SIM, Observation, pack_observation, to_stamp
 from ds_policy.policy_file import load_policy
 from ds_policy.policy_node import PolicyConfig, PolicyNode
@@ -129,31 +128,30 @@ def obs_to_action(policy_path: str, n: int, separate: bool) -> dict:
     msgs = observations(policy_path, n + 50)
     config = PolicyConfig(policy=policy_path, roles=(SIM,))  # the probe listens where the simulator would
     proc = None
-    rclpy.init()
-    try:
+    with ros_session():
         executor = make_executor()
         nodes = []
-        if separate:
-            proc = subprocess.Popen([sys.executable, "-m", "ds_policy.policy_node", *config_arguments(config)],
-                                    stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-        else:
-            nodes.append(PolicyNode(parameter_overrides=config_overrides(config)))
-        feeder = ObservationFeeder(msgs, answer_timeout=5.0)
-        nodes.append(feeder)
-        for node in nodes:
-            executor.add_node(node)
-        spin_until(executor, feeder.finished, timeout_sec=0.01)
-        result = percentiles(feeder.round_trips[50:])  # the first answers include matching
-        for node in nodes:
-            node.destroy_node()
-    finally:
-        rclpy.try_shutdown()
-        if proc is not None:
-            proc.terminate()
-            try:
-                proc.wait(timeout=10)
-            except subprocess.TimeoutExpired:
-                proc.kill()
+        try:
+            if separate:
+                proc = subprocess.Popen([sys.executable, "-m", "ds_policy.policy_node", *config_arguments(config)],
+                                        stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+            else:
+                nodes.append(PolicyNode(parameter_overrides=config_overrides(config)))
+            feeder = ObservationFeeder(msgs, answer_timeout=5.0)
+            nodes.append(feeder)
+            for node in nodes:
+                executor.add_node(node)
+            spin_until(executor, feeder.finished, timeout_sec=0.01)
+            result = percentiles(feeder.round_trips[50:])  # the first answers include matching
+            for node in nodes:
+                node.destroy_node()
+        finally:
+            if proc is not None:
+                proc.terminate()
+                try:
+                    proc.wait(timeout=10)
+                except subprocess.TimeoutExpired:
+                    proc.kill()
     return result
 
 

@@ -33,7 +33,6 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any, Callable
 
-import rclpy
 from rclpy.executors import Executor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
@@ -51,6 +50,7 @@ from ds_msgs_py.node_tools import (
     config_overrides,
     freeze_startup_objects,
     make_executor,
+    ros_session,
     spin_until,
     subscription,
 )
@@ -446,13 +446,12 @@ def fly(stack: StackConfig, progress: Callable[[Status], None] | None = None,
 
 def _fly_in_process(stack: StackConfig, configs: dict[str, Any], progress: Callable[[Status], None] | None,
                     started: float, domain_id: int, chain: int) -> FlightResult:
-    with scheduling.realtime_thread(chain) if chain else contextlib.nullcontext():
-        return _fly_nodes_here(stack, configs, progress, started, domain_id)
+    with scheduling.realtime_thread(chain) if chain else contextlib.nullcontext(), ros_session(domain_id=domain_id):
+        return _fly_nodes_here(stack, configs, progress, started)
 
 
 def _fly_nodes_here(stack: StackConfig, configs: dict[str, Any], progress: Callable[[Status], None] | None,
-                    started: float, domain_id: int) -> FlightResult:
-    rclpy.init(domain_id=domain_id)
+                    started: float) -> FlightResult:
     nodes: list[Node] = []
     try:
         executor = make_executor()
@@ -466,7 +465,7 @@ def _fly_nodes_here(stack: StackConfig, configs: dict[str, Any], progress: Calla
         freeze_startup_objects()
         deadline = started + stack.flight_timeout
         spin_until(executor, lambda: swapper.poll() or monitor.done or time.monotonic() > deadline)
-        timed_out = time.monotonic() > deadline  # else an interrupt (SIGINT/SIGTERM shut the context down)
+        timed_out = time.monotonic() > deadline  # else an interrupt (SIGINT/SIGTERM: a stop request)
         _settle(executor, monitor)
         result = _result(monitor, stack, started, reason=f"no outcome within {stack.flight_timeout:g} s wall clock"
                          if timed_out else INTERRUPTED_REASON)
@@ -478,7 +477,6 @@ def _fly_nodes_here(stack: StackConfig, configs: dict[str, Any], progress: Calla
             if closer is not None:
                 closer()
             node.destroy_node()
-        rclpy.try_shutdown()
         gc.unfreeze()  # this process goes on (tests, benchmarks): what the flight froze is collectable again
 
 
@@ -592,43 +590,42 @@ def _repair_bag(stack: StackConfig) -> str:
 
 def _fly_processes(stack: StackConfig, configs: dict[str, Any], progress: Callable[[Status], None] | None,
                    started: float, domain_id: int, chain: int) -> FlightResult:
-    group = ProcessGroup(stack, configs, domain_id, chain)
     reason = INTERRUPTED_REASON
-    rclpy.init(domain_id=domain_id)
-    try:
-        monitor = Monitor(progress, stack.record)
-        swapper = PolicySwapper(monitor, stack.swaps)
-        executor = make_executor()
-        executor.add_node(monitor)
-        deadline = started + stack.flight_timeout
+    with ros_session(domain_id=domain_id):  # first: a Ctrl-C while the nodes start is a stop request too
+        group = ProcessGroup(stack, configs, domain_id, chain)
+        try:
+            monitor = Monitor(progress, stack.record)
+            swapper = PolicySwapper(monitor, stack.swaps)
+            executor = make_executor()
+            executor.add_node(monitor)
+            deadline = started + stack.flight_timeout
 
-        def stop_waiting() -> bool:
-            nonlocal reason
-            swapper.poll()
-            died = group.died()
-            if RECORDER in died:
-                monitor.expect_recorder = False  # in flight: it goes on; the launcher repairs the bag
-            if monitor.done:
-                return True
-            dead = {r: c for r, c in died.items() if r not in BYSTANDERS or not monitor.flying_since}
-            if dead:  # before the flight: with the tail of its log (why it did not start)
-                reason = group.death_report(dead, 0 if monitor.flying_since else 3)
-                return True
-            if time.monotonic() > deadline:
-                reason = f"no outcome within {stack.flight_timeout:g} s wall clock"
-                return True
-            return False
+            def stop_waiting() -> bool:
+                nonlocal reason
+                swapper.poll()
+                died = group.died()
+                if RECORDER in died:
+                    monitor.expect_recorder = False  # in flight: it goes on; the launcher repairs the bag
+                if monitor.done:
+                    return True
+                dead = {r: c for r, c in died.items() if r not in BYSTANDERS or not monitor.flying_since}
+                if dead:  # before the flight: with the tail of its log (why it did not start)
+                    reason = group.death_report(dead, 0 if monitor.flying_since else 3)
+                    return True
+                if time.monotonic() > deadline:
+                    reason = f"no outcome within {stack.flight_timeout:g} s wall clock"
+                    return True
+                return False
 
-        spin_until(executor, stop_waiting)
-        _settle(executor, monitor, give_up=lambda: SIM in group.died())
-        result = _result(monitor, stack, started, reason)
-        result.swaps = swapper.report()
-        executor.remove_node(monitor)
-        monitor.destroy_node()
-    finally:
-        rclpy.try_shutdown()
-        group.stop()
-        group.clean_shared_memory()
+            spin_until(executor, stop_waiting)
+            _settle(executor, monitor, give_up=lambda: SIM in group.died())
+            result = _result(monitor, stack, started, reason)
+            result.swaps = swapper.report()
+            executor.remove_node(monitor)
+            monitor.destroy_node()
+        finally:
+            group.stop()
+            group.clean_shared_memory()
     died = group.died()
     result.exit_codes = group.exit_codes()
     result.faults = [group.death_report({r: c}, 0) for r, c in died.items()]

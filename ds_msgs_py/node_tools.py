@@ -1,5 +1,6 @@
 """What every node of the stack shares: typed configs as ROS parameters, the start gate, and
-the ``main()`` loop (``rclpy.init`` / SingleThreadedExecutor / ``try_shutdown``).
+the ``main()`` loop (:func:`ros_session`: ``rclpy.init`` ... ``try_shutdown`` with SIGINT and SIGTERM as a
+stop request; :func:`spin_until`).
 
 A node's configuration is a frozen dataclass of scalars (float, int, bool, str) and string
 lists; each field is a ROS parameter of the same name, so a node runs alike from the command
@@ -8,13 +9,16 @@ line (``--ros-args -p name:=value``) and inside one process (``parameter_overrid
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import gc
 import json
 import os
+import signal
 import sys
+import threading
 import typing
-from typing import Any, Callable, Iterable, TypeVar
+from typing import Any, Callable, Iterable, Iterator, TypeVar
 
 import rclpy
 from rclpy.executors import Executor, ExternalShutdownException, SingleThreadedExecutor
@@ -23,6 +27,7 @@ from rclpy.event_handler import PublisherEventCallbacks, SubscriptionEventCallba
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.publisher import Publisher
+from rclpy.signals import SignalHandlerOptions
 from rclpy.subscription import Subscription
 
 from ds_msgs_py.ros_env import DISCOVERY_RANGE, network_opt_in
@@ -171,10 +176,51 @@ def make_executor() -> Executor:
     return EventsExecutor()
 
 
-def spin_until(executor: Executor, done: Callable[[], bool], timeout_sec: float = 0.05) -> None:
-    """Spin ``executor`` until ``done()`` or the context shuts down (SIGINT/SIGTERM)."""
+_STOP = threading.Event()  # set by SIGINT/SIGTERM inside a ros_session
+STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM)
+
+
+def stop_requested() -> bool:
+    """Whether SIGINT or SIGTERM arrived during the current :func:`ros_session`."""
+    return _STOP.is_set()
+
+
+def _request_stop(signum: int, frame: Any) -> None:
+    _STOP.set()
+
+
+@contextlib.contextmanager
+def ros_session(args: list[str] | None = None, domain_id: int | None = None) -> Iterator[None]:
+    """``rclpy.init(args, domain_id)`` ... ``rclpy.try_shutdown()``, with SIGINT and SIGTERM as a stop
+    request: the handlers (installed before ``init``, from the main thread; the previous ones come
+    back afterwards) only set :func:`stop_requested`, and :func:`spin_until` returns at its next
+    wake-up. rclpy's own handlers (not installed here) shut the context down from inside the signal,
+    so a callback running at that moment failed ("publisher's context is invalid"), a node being
+    built failed ("context is not valid") and the pybind11 executor could raise on a pending
+    ``KeyboardInterrupt``: a Ctrl-C gave a traceback and exit 1 instead of a clean stop. Python's
+    own ``KeyboardInterrupt`` is no better while processes start: one raised in an at-fork hook
+    (``subprocess`` with ``preexec_fn`` runs them) is printed and dropped, so the Ctrl-C was lost.
+    Here the context shuts down only after the caller's ``finally`` clauses (bag finalisation
+    among them)."""
+    _STOP.clear()
+    main_thread = threading.current_thread() is threading.main_thread()
+    previous = {sig: signal.signal(sig, _request_stop) for sig in STOP_SIGNALS} if main_thread else {}
     try:
-        while rclpy.ok() and not done():
+        rclpy.init(args=args, domain_id=domain_id, signal_handler_options=SignalHandlerOptions.NO)
+        try:
+            yield
+        finally:
+            rclpy.try_shutdown()
+    finally:
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
+
+
+def spin_until(executor: Executor, done: Callable[[], bool], timeout_sec: float = 0.05) -> None:
+    """Spin ``executor`` until ``done()``, a stop request (:func:`ros_session`) or the context shuts
+    down; ``timeout_sec`` bounds how long a stop request waits to be seen."""
+    try:
+        while rclpy.ok() and not stop_requested() and not done():
             executor.spin_once(timeout_sec=timeout_sec)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
@@ -218,14 +264,12 @@ def freeze_startup_objects() -> None:
 
 
 def run_node(make_node: Callable[[], Node], args: list[str] | None = None) -> int:
-    """Entry point body: init, build the node, spin it until it is done or shut down, clean up.
-
-    ``rclpy.init`` installs handlers that turn SIGINT and SIGTERM into a context shutdown, so the
-    ``finally`` clauses (the recorder's bag finalisation among them) run on either signal.
+    """Entry point body: init, build the node, spin it until it is done or asked to stop
+    (SIGINT/SIGTERM, :func:`ros_session`), clean up: the ``finally`` clauses (the recorder's bag
+    finalisation among them) run on either signal.
     The node may offer ``finished() -> bool`` (stop spinning) and ``close()`` (release files).
     """
-    rclpy.init(args=args)
-    try:
+    with ros_session(args=args):
         node = make_node()
         node.get_logger().info(f"{DISCOVERY_RANGE}={os.environ.get(DISCOVERY_RANGE)}, "
                                f"ROS_DOMAIN_ID={os.environ.get('ROS_DOMAIN_ID', '0')}")
@@ -240,6 +284,4 @@ def run_node(make_node: Callable[[], Node], args: list[str] | None = None) -> in
                 closer()
             executor.remove_node(node)
             node.destroy_node()
-    finally:
-        rclpy.try_shutdown()
     return 0

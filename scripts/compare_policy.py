@@ -15,17 +15,17 @@ from __future__ import annotations
 
 import json
 import math
+import sys
 
 import ds_msgs_py  # noqa: F401  (loopback discovery before rclpy loads)
 import numpy as np
-import rclpy
 from rclpy.serialization import deserialize_message
 from sensor_msgs.msg import JointState
 
 from ds_mission.bag import BagError, read_bag
-from ds_mission.exit_codes import ArgumentParser, fail
+from ds_mission.exit_codes import INTERRUPTED, ArgumentParser, fail
 from ds_mission.replay import ObservationFeeder
-from ds_msgs_py.node_tools import config_overrides, make_executor, spin_until
+from ds_msgs_py.node_tools import config_overrides, make_executor, ros_session, spin_until, stop_requested
 from ds_msgs_py.topics import SIM, stamp_ns
 from ds_policy.policy_node import PolicyConfig, PolicyNode
 
@@ -69,8 +69,7 @@ def main(argv: list[str] | None = None) -> int:
     if not obs_msgs:
         return fail("compare_policy", f"{args.bag} holds no answered observations")
     reference = np.array([by_stamp[stamp_ns(m.header.stamp)] for m in obs_msgs])
-    rclpy.init()
-    try:
+    with ros_session():
         try:
             # the feeder listens on /ds/action where the simulator would
             policy = PolicyNode(parameter_overrides=config_overrides(PolicyConfig(policy=args.policy, roles=(SIM,))))
@@ -84,11 +83,13 @@ def main(argv: list[str] | None = None) -> int:
         executor.add_node(policy)
         executor.add_node(feeder)
         spin_until(executor, feeder.finished, timeout_sec=0.01)
+        if stop_requested():
+            print(f"compare_policy: interrupted after {feeder.index} of {len(obs_msgs)} observations",
+                  file=sys.stderr)
+            return INTERRUPTED
         report = compare(reference, feeder.actions, args.tolerance_deg, args.tolerance_cl)
         for node in (feeder, policy):
             node.destroy_node()
-    finally:
-        rclpy.try_shutdown()
     print(f"{report['answered']}/{report['decisions']} observations answered; bank difference max "
           f"{report['phi_deg']['max']:.3f} deg (mean {report['phi_deg']['mean']:.3f}), C_L difference max "
           f"{report['cl']['max']:.4f} (mean {report['cl']['mean']:.4f}); {report['beyond_tolerance']} beyond "

@@ -18,13 +18,12 @@ import sys
 import time
 
 import ds_msgs_py  # noqa: F401  (loopback discovery before rclpy loads)
-import rclpy
 from tqdm import tqdm
 
 from ds_mission.bag import BagError, is_finalized, read_bag
-from ds_mission.exit_codes import ArgumentParser, fail
+from ds_mission.exit_codes import INTERRUPTED, SUCCESS, ArgumentParser, fail
 from ds_mission.replay import BagPlayer
-from ds_msgs_py.node_tools import make_executor, spin_until
+from ds_msgs_py.node_tools import make_executor, ros_session, spin_until, stop_requested
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -49,8 +48,7 @@ def main(argv: list[str] | None = None) -> int:
     cut = "" if is_finalized(args.bag) else ", cut short"
     print(f"replaying {len(records)} messages ({span:.2f} s recorded{cut}) "
           f"{'as fast as possible' if args.fast else f'at rate {args.rate:g}'}", flush=True)
-    rclpy.init()
-    try:
+    with ros_session():
         player = BagPlayer(records, None if args.fast else args.rate, args.wait_for_subscribers)
         executor = make_executor()
         executor.add_node(player)
@@ -61,13 +59,13 @@ def main(argv: list[str] | None = None) -> int:
                 return player.finished()
 
             spin_until(executor, finished, timeout_sec=0.001)
-        delivered = player.wait_for_delivery(args.delivery_timeout)
+        interrupted = stop_requested()
+        delivered = interrupted or player.wait_for_delivery(args.delivery_timeout)
         print(f"published {player.index} messages in {time.monotonic() - started:.2f} s"
+              + (f"; interrupted ({len(records) - player.index} not replayed)" if interrupted else "")
               + ("" if delivered else f"; not all acknowledged within {args.delivery_timeout:g} s"))
         player.destroy_node()
-    finally:
-        rclpy.try_shutdown()
-    return 0
+    return INTERRUPTED if interrupted else SUCCESS
 
 
 if __name__ == "__main__":

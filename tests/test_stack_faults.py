@@ -19,11 +19,16 @@ import time
 from pathlib import Path
 
 import pytest
+
+import ds_msgs_py  # noqa: F401  (loopback discovery before anything loads rclpy)
+import rclpy
 from mcap.reader import make_reader
 from rosbags.highlevel import AnyReader
+from std_msgs.msg import String
 
 from ds_mission.bag import is_finalized, read_bag
 from ds_mission.exit_codes import CANNOT_RUN, FLIGHT_FAILED, INTERRUPTED, RECORDER_DIED, one_line
+from ds_msgs_py.node_tools import make_executor, ros_session, spin_until, stop_requested
 from ds_msgs_py.ros_env import domain_in_use, run_domain_id
 from ds_policy.policy_file import PolicyFileError, export_policy, load_policy, read_metadata
 from ds_policy.stand_in import StandInActor, export_stand_in
@@ -123,6 +128,30 @@ def test_in_process_ctrl_c_exits_130(launch, policy):
     run.wait_flying()
     run.proc.send_signal(signal.SIGINT)
     assert run.finish(30) == INTERRUPTED, run.output()
+    assert "Traceback" not in run.output(), run.output()  # no callback failed on a shut-down context
+
+
+def test_ctrl_c_while_the_nodes_start_is_not_lost(launch, policy):
+    run = launch(["--policy", str(policy), *LONG, "--no-record"])
+    run.wait_for(lambda: (run.run_dir / "logs").exists(), 60, "the node processes starting")
+    run.proc.send_signal(signal.SIGINT)  # Python drops a KeyboardInterrupt raised in an at-fork hook
+    assert run.finish(30) == INTERRUPTED, run.output()
+    assert "Traceback" not in run.output(), run.output()
+
+
+def test_a_signal_in_a_ros_session_is_a_stop_request_and_the_context_stays_valid():
+    before = signal.getsignal(signal.SIGINT)
+    with ros_session(domain_id=int(fresh_domain())):
+        node = rclpy.create_node("ds_stop_probe")
+        publisher = node.create_publisher(String, "/ds_stop_probe", 1)
+        executor = make_executor()
+        executor.add_node(node)
+        os.kill(os.getpid(), signal.SIGINT)
+        spin_until(executor, lambda: False)  # returns: nothing else would end it
+        assert stop_requested() and rclpy.ok()
+        publisher.publish(String(data="after the signal"))  # what a running callback does next
+        node.destroy_node()
+    assert not rclpy.ok() and signal.getsignal(signal.SIGINT) is before
 
 
 # ---------------------------------------------------------------------------------- input checks
