@@ -8,8 +8,9 @@ FILE is a policy file, a shipped name (``default``, ``sac``) or a PPO training c
 the flying one's, finite actions in [-1, 1] on a probe) and swaps it in between two decisions,
 or refuses it and keeps flying the old one. Prints ``accepted`` or ``refused: <the node's
 reason>``. Exit codes: 0 accepted, 1 refused, 2 no such node within ``--timeout`` seconds (or bad
-arguments). The stack's ROS domain is ``ROS_DOMAIN_ID`` (``run_stack.py`` prints the one it
-uses); DDS stays on loopback unless ``ROS_AUTOMATIC_DISCOVERY_RANGE`` says otherwise.
+arguments), 130 interrupted (Ctrl-C, SIGTERM). The stack's ROS domain is ``ROS_DOMAIN_ID``
+(``run_stack.py`` prints the one it uses); DDS stays on loopback unless
+``ROS_AUTOMATIC_DISCOVERY_RANGE`` says otherwise.
 """
 
 from __future__ import annotations
@@ -25,33 +26,37 @@ import rclpy
 from rclpy.parameter import Parameter
 from rclpy.parameter_client import AsyncParameterClient
 
-from ds_msgs_py.node_tools import make_executor
+from ds_mission.exit_codes import INTERRUPTED
+from ds_msgs_py.node_tools import make_executor, ros_session, spin_until, stop_requested
 
 ACCEPTED, REFUSED, UNREACHABLE = 0, 1, 2
 
 
 def swap(node_name: str, policy: str, timeout: float) -> tuple[int, str]:
     """(exit code, message) of asking ``node_name`` to fly ``policy``."""
-    rclpy.init()
-    try:
+    with ros_session():
         client_node = rclpy.create_node("ds_swap_policy")
         executor = make_executor()
         executor.add_node(client_node)
         client = AsyncParameterClient(client_node, node_name)
-        if not client.wait_for_services(timeout_sec=timeout):
-            return UNREACHABLE, f"no node {node_name!r} with parameter services within {timeout:g} s"
+        deadline = time.monotonic() + timeout
+        print(f"waiting up to {timeout:g} s for {node_name!r}", flush=True)
+        while not client.wait_for_services(timeout_sec=0.1):  # short waits: a Ctrl-C is seen
+            if stop_requested():
+                return INTERRUPTED, "interrupted"
+            if time.monotonic() > deadline:
+                return UNREACHABLE, f"no node {node_name!r} with parameter services within {timeout:g} s"
         future = client.set_parameters([Parameter("policy", value=policy)])
         deadline = time.monotonic() + max(timeout, 60.0)  # loading and probing a file takes a moment
-        while not future.done() and time.monotonic() < deadline:
-            executor.spin_once(timeout_sec=0.1)
+        spin_until(executor, lambda: future.done() or time.monotonic() > deadline, timeout_sec=0.1)
+        if stop_requested():
+            return INTERRUPTED, "interrupted (the node may still swap)"
         if not future.done():
             return UNREACHABLE, f"{node_name!r} did not answer within {max(timeout, 60.0):g} s"
         result = future.result().results[0]
         if result.successful:
             return ACCEPTED, f"accepted: {node_name} now flies {policy}"
         return REFUSED, f"refused: {result.reason}"
-    finally:
-        rclpy.try_shutdown()
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -1,9 +1,10 @@
 """scripts/swap_policy.py against a real policy node process: accepted, refused with the node's
-reason, and no node at all."""
+reason, no node at all, and a Ctrl-C while waiting."""
 
 from __future__ import annotations
 
 import os
+import signal
 import subprocess
 import sys
 from pathlib import Path
@@ -48,3 +49,16 @@ def test_swap_accepted_and_refused_with_the_nodes_reason(policy_node, tmp_path):
 def test_no_policy_node_is_exit_2():
     result = swap("default", "--node", "ds_policy_that_is_not_running", "--timeout", "2", timeout=60)
     assert result.returncode == 2 and "no node" in result.stderr
+
+
+def test_ctrl_c_while_waiting_for_the_node_is_exit_130():
+    proc = subprocess.Popen([sys.executable, str(SCRIPT), "default", "--node", "ds_policy_that_is_not_running",
+                             "--timeout", "120"], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            env=os.environ.copy())
+    try:
+        assert proc.stdout.readline().startswith("waiting up to 120 s"), proc.stderr.read()
+        proc.send_signal(signal.SIGINT)
+        assert proc.wait(timeout=30) == 130
+        assert proc.stderr.read().strip() == "interrupted"
+    finally:
+        stop_process(proc)
