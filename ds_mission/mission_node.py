@@ -11,6 +11,10 @@ Publishes ``/ds/mission`` (latched JSON the simulator and the observation builde
 (latched; progress every ``status_period`` decisions, every change of autopilot, the outcome)
 and the drawing of the flight (:mod:`ds_mission.viz`): ``/ds/path`` every ``path_every``
 decisions, ``/ds/markers`` (target, shear layer, wind), ``/ds/energy`` every decision.
+``/ds/energy`` holds its first messages until the stack's subscribers of it (the recorder, the
+live view: ``roles``) have matched, as the lockstep nodes' outputs do: the simulator's start gate
+cannot see this node's publishers, so on a busy machine the first decisions' energy was published
+before the recorder had matched it, and lost. (``/ds/path`` is the whole path so far each time.)
 The observation noise of the paper's generalization setup is asked for through the mission
 (``config.obs_noise``): the observation builder injects it with the env's own random draws.
 Success, crash and timeout are judged from ``/ds/state_vector`` by :class:`MissionJudge`, exactly
@@ -32,8 +36,17 @@ from diagnostic_msgs.msg import DiagnosticStatus
 
 from ds_mission.judge import MissionJudge, Verdict
 from ds_mission.viz import FlightDrawing, energy_vector, mission_markers
-from ds_msgs_py.node_tools import StackNode, declare_config, node_arguments, publisher, run_node, subscription
+from ds_msgs_py.node_tools import (
+    GatedPublisher,
+    StackNode,
+    declare_config,
+    node_arguments,
+    publisher,
+    run_node,
+    subscription,
+)
 from ds_msgs_py.topics import (
+    CORE_ROLES,
     MISSION_STATUS_NAME,
     RUNNING,
     SIM_STATUS_KEYS,
@@ -65,6 +78,7 @@ class MissionConfig:
     mission_file: str = ""  # JSON file with "seed", "options", "config"; overrides the three above
     status_period: int = 10  # decisions between progress statuses
     path_every: int = 8  # decisions between /ds/path messages (the drawing, ds_mission/viz.py)
+    roles: tuple[str, ...] = CORE_ROLES  # nodes present in the stack (whose subscriptions the streams wait for)
 
 
 @dataclass(frozen=True)
@@ -112,7 +126,8 @@ class MissionNode(StackNode):
                                self.judge.target, self.judge.target_velocity)
         self.moving = self.judge.target_velocity != (0.0, 0.0)
         self.pubs = {name: publisher(self, name) for name in
-                     ("/ds/mission", "/ds/target", "/ds/mission_status", "/ds/path", "/ds/markers", "/ds/energy")}
+                     ("/ds/mission", "/ds/target", "/ds/mission_status", "/ds/path", "/ds/markers")}
+        self.energy_pub = GatedPublisher(self, "/ds/energy", self.cfg.roles)
         try:
             self.drawing = FlightDrawing(self.cfg.path_every)
         except ValueError as exc:
@@ -157,7 +172,7 @@ class MissionNode(StackNode):
 
     def _draw(self, sample: StateSample, ended: bool) -> None:
         """Energy every decision; the path (and a moving target's marker) when it is due."""
-        self.pubs["/ds/energy"].publish(energy_vector(sample, self.judge))
+        self.energy_pub.publish(energy_vector(sample, self.judge))
         if self.drawing.add(sample, sample.step // self.judge.k, ended):
             self.pubs["/ds/path"].publish(self.drawing.path)
             if self.moving:

@@ -154,7 +154,8 @@ def node_configs(stack: StackConfig) -> dict[str, Any]:
                        answer_timeout=stack.answer_timeout, start_timeout=stack.start_timeout, roles=stack.roles),
         OBSERVATION: ObservationConfig(policy=policy, roles=stack.roles),
         POLICY: PolicyConfig(policy=policy, threads=stack.threads, roles=stack.roles),
-        MISSION: MissionConfig(seed=stack.seed, options=json.dumps(stack.options), config=json.dumps(env)),
+        MISSION: MissionConfig(seed=stack.seed, options=json.dumps(stack.options), config=json.dumps(env),
+                               roles=stack.roles),
     }
     if stack.record:
         configs[RECORDER] = RecorderConfig(out=str(stack.bag_path))

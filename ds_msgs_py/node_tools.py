@@ -181,7 +181,7 @@ STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM)
 
 
 def stop_requested() -> bool:
-    """Whether SIGINT or SIGTERM arrived during the current :func:`ros_session`."""
+    """Whether SIGINT or SIGTERM arrived during the current :func:`ros_session` (False outside one)."""
     return _STOP.is_set()
 
 
@@ -214,6 +214,7 @@ def ros_session(args: list[str] | None = None, domain_id: int | None = None) -> 
     finally:
         for sig, handler in previous.items():
             signal.signal(sig, handler)
+        _STOP.clear()  # a stop request belongs to its session
 
 
 def spin_until(executor: Executor, done: Callable[[], bool], timeout_sec: float = 0.05) -> None:

@@ -8,15 +8,21 @@ import os
 import signal
 import subprocess
 import sys
+import time
 
 import numpy as np
 import pytest
+
+import ds_msgs_py  # noqa: F401  (loopback discovery before anything loads rclpy)
+import rclpy
 from mcap.reader import make_reader
 from rosbags.rosbag2 import Reader
 
 from ds_mission.bag import is_finalized, read_bag
+from ds_mission.mission_node import MissionConfig, MissionNode
 from ds_policy.stand_in import export_stand_in
-from ds_msgs_py.topics import TOPICS
+from ds_msgs_py.node_tools import config_overrides, make_executor, ros_session, spin_until, subscription
+from ds_msgs_py.topics import CORE_ROLES, RECORDER, TOPICS, StateSample, pack_state_vector
 from ros_helpers import REPO, SHIPPED, bag_flight, env_flight, fresh_domain, run_script
 
 MISSION = ["--seed", "3", "--options", json.dumps({"state": {"z": 30.0}})]  # ~530 decisions with the stand-in
@@ -183,3 +189,25 @@ def test_a_node_started_elsewhere_joins_and_the_flight_is_the_same(stand_in, tmp
     assert_same_flight(tmp_path / "run" / "bag", env_flight(stand_in, 3, {"state": {"z": 30.0}}))
     (swap,) = result["swaps"]
     assert swap["accepted"] and swap["asked_at"] >= 2.0 and swap["flies_after"] >= swap["asked_at"] - 1.0
+
+
+def test_mission_energy_waits_for_the_recorder_to_match():
+    """The simulator's start gate cannot see the mission node's publishers: its first /ds/energy
+    messages are held until the recorder matched (on a busy machine they were lost)."""
+    with ros_session(domain_id=int(fresh_domain())):
+        mission = MissionNode(parameter_overrides=config_overrides(MissionConfig(seed=3,
+                                                                                 roles=(*CORE_ROLES, RECORDER))))
+        start = StateSample(mission.judge.initial_state, 0.0, 0.5, 0.0, 0)  # step 0: a decision point
+        mission._on_state(pack_state_vector(start))
+        assert len(mission.energy_pub.held) == 1  # no recorder yet: held, not published into the void
+        received = []
+        recorder = rclpy.create_node("recorder_stand_in")
+        subscription(recorder, "/ds/energy", received.append)
+        executor = make_executor()
+        for node in (mission, recorder):
+            executor.add_node(node)
+        deadline = time.monotonic() + 20
+        spin_until(executor, lambda: bool(received) or time.monotonic() > deadline)
+        assert len(received) == 1 and not mission.energy_pub.held
+        for node in (recorder, mission):
+            node.destroy_node()
