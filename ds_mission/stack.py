@@ -386,6 +386,13 @@ class PolicySwapper:
             self.asked.append(({"at": at, "asked_at": now, "policy": candidate, "file": file}, future))
         return False
 
+    def settled(self) -> bool:
+        """Every swap asked for has its answer, and each accepted one its ``/ds/policy_status``
+        (a swap asked for late in a fast lockstep flight may be answered after the outcome)."""
+        return all(future.done() and (not future.result().results[0].successful
+                                      or record["file"] in self.monitor.swapped_after)
+                   for record, future in self.asked)
+
     def report(self) -> list[dict[str, Any]]:
         """One record per swap asked for: accepted or refused (with the node's reason), and the sim
         time after which the new file flies (from ``/ds/policy_status``)."""
@@ -416,14 +423,16 @@ def _result(monitor: Monitor, stack: StackConfig, started: float, reason: str = 
     )
 
 
-def _settle(executor: Executor, monitor: Monitor, give_up: Callable[[], bool] = lambda: False,
-            seconds: float = 30.0) -> None:
-    """After the outcome: wait for the simulator's final status and for the recorder to catch up
-    with the flight (it may lag on a busy machine; KEEP_ALL queues keep what it has not taken),
-    at most ``seconds`` s, or until ``give_up()`` (the simulator died)."""
+def _settle(executor: Executor, monitor: Monitor, swapper: PolicySwapper,
+            give_up: Callable[[], bool] = lambda: False, seconds: float = 30.0) -> None:
+    """After the outcome: wait for the simulator's final status, for the recorder to catch up
+    with the flight (it may lag on a busy machine; KEEP_ALL queues keep what it has not taken)
+    and for the answers to the swaps asked for, at most ``seconds`` s, or until ``give_up()``
+    (the simulator died)."""
     if monitor.done:
         deadline = time.monotonic() + seconds
-        spin_until(executor, lambda: time.monotonic() > deadline or monitor.settled() or give_up())
+        spin_until(executor, lambda: time.monotonic() > deadline or monitor.settled() and swapper.settled()
+                   or give_up())
 
 
 def fly(stack: StackConfig, progress: Callable[[Status], None] | None = None,
@@ -467,7 +476,7 @@ def _fly_nodes_here(stack: StackConfig, configs: dict[str, Any], progress: Calla
         deadline = started + stack.flight_timeout
         spin_until(executor, lambda: swapper.poll() or monitor.done or time.monotonic() > deadline)
         timed_out = time.monotonic() > deadline  # else an interrupt (SIGINT/SIGTERM: a stop request)
-        _settle(executor, monitor)
+        _settle(executor, monitor, swapper)
         result = _result(monitor, stack, started, reason=f"no outcome within {stack.flight_timeout:g} s wall clock"
                          if timed_out else INTERRUPTED_REASON)
         result.swaps = swapper.report()
@@ -619,7 +628,7 @@ def _fly_processes(stack: StackConfig, configs: dict[str, Any], progress: Callab
                 return False
 
             spin_until(executor, stop_waiting)
-            _settle(executor, monitor, give_up=lambda: SIM in group.died())
+            _settle(executor, monitor, swapper, give_up=lambda: SIM in group.died())
             result = _result(monitor, stack, started, reason)
             result.swaps = swapper.report()
             executor.remove_node(monitor)
