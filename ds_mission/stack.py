@@ -342,9 +342,11 @@ class Monitor(StackNode):
 
     def settled(self) -> bool:
         """The simulator reported its end and the recorder (if any) took nothing new over its
-        last flush period, with every state, an observation per decision and the mission node's
-        energy of every decision point on record (the mission node is outside the lockstep loop and
-        may lag behind the flight on a busy machine); or, where
+        last flush period, with every state, an observation per decision, the policy's answer
+        (action and latency) to every recorded observation and the mission node's energy of every
+        decision point on record (the mission node is outside the lockstep loop and may lag behind
+        the flight on a busy machine; a reliable writer's lost samples come back only on its next
+        heartbeat: under load the bag lacked the last 28 actions of a flight); or, where
         a node died and some never came, nothing new for longer than DDS's repair period (a
         reliable writer resends what a lagging reader lost on its heartbeat, every 3 s)."""
         if self.sim is None or self.sim.values["phase"] not in ("ended", "aborted"):
@@ -355,9 +357,13 @@ class Monitor(StackNode):
             return False
         counts = self.recorder.values
         decisions = int(self.sim.values["decisions"])
-        complete = (int(counts.get("/ds/state_vector", 0)) >= int(self.sim.values["steps"]) + 1
-                    and int(counts.get("/ds/observation", 0)) >= decisions
-                    and int(counts.get("/ds/energy", 0)) >= decisions + 1)
+        count = {name: int(counts.get(name, 0)) for name in
+                 ("/ds/state_vector", "/ds/observation", "/ds/action", "/ds/policy_latency", "/ds/energy")}
+        complete = (count["/ds/state_vector"] >= int(self.sim.values["steps"]) + 1
+                    and count["/ds/observation"] >= decisions
+                    and count["/ds/action"] >= count["/ds/observation"]
+                    and count["/ds/policy_latency"] >= count["/ds/action"]
+                    and count["/ds/energy"] >= decisions + 1)
         quiet_long = time.monotonic() - self.recorder_changed_at > QUIET_AFTER_REPAIR_S
         return self.recorder_quiet and (complete or quiet_long)
 
