@@ -11,10 +11,10 @@ Publishes ``/ds/mission`` (latched JSON the simulator and the observation builde
 (latched; progress every ``status_period`` decisions, every change of autopilot, the outcome)
 and the drawing of the flight (:mod:`ds_mission.viz`): ``/ds/path`` every ``path_every``
 decisions, ``/ds/markers`` (target, shear layer, wind), ``/ds/energy`` every decision.
-``/ds/energy`` holds its first messages until the stack's subscribers of it (the recorder, the
-live view: ``roles``) have matched, as the lockstep nodes' outputs do: the simulator's start gate
-cannot see this node's publishers, so on a busy machine the first decisions' energy was published
-before the recorder had matched it, and lost. (``/ds/path`` is the whole path so far each time.)
+``/ds/energy`` and ``/ds/path`` hold their first messages until the stack's subscribers of them
+(the recorder, the live view: ``roles``) have matched, as the lockstep nodes' outputs do: the
+simulator's start gate cannot see this node's publishers, so on a busy machine the first
+decisions' energy (or the first path) was published before the recorder had matched it, and lost.
 The observation noise of the paper's generalization setup is asked for through the mission
 (``config.obs_noise``): the observation builder injects it with the env's own random draws.
 Success, crash and timeout are judged from ``/ds/state_vector`` by :class:`MissionJudge`, exactly
@@ -126,8 +126,9 @@ class MissionNode(StackNode):
                                self.judge.target, self.judge.target_velocity)
         self.moving = self.judge.target_velocity != (0.0, 0.0)
         self.pubs = {name: publisher(self, name) for name in
-                     ("/ds/mission", "/ds/target", "/ds/mission_status", "/ds/path", "/ds/markers")}
+                     ("/ds/mission", "/ds/target", "/ds/mission_status", "/ds/markers")}
         self.energy_pub = GatedPublisher(self, "/ds/energy", self.cfg.roles)
+        self.path_pub = GatedPublisher(self, "/ds/path", self.cfg.roles)
         try:
             self.drawing = FlightDrawing(self.cfg.path_every)
         except ValueError as exc:
@@ -174,7 +175,7 @@ class MissionNode(StackNode):
         """Energy every decision; the path (and a moving target's marker) when it is due."""
         self.energy_pub.publish(energy_vector(sample, self.judge))
         if self.drawing.add(sample, sample.step // self.judge.k, ended):
-            self.pubs["/ds/path"].publish(self.drawing.path)
+            self.path_pub.publish(self.drawing.path)
             if self.moving:
                 self.pubs["/ds/markers"].publish(mission_markers(self.mission, self.judge, sample.time))
 

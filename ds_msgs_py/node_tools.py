@@ -10,6 +10,7 @@ line (``--ros-args -p name:=value``) and inside one process (``parameter_overrid
 from __future__ import annotations
 
 import contextlib
+import copy
 import dataclasses
 import gc
 import json
@@ -150,7 +151,10 @@ class GatedPublisher:
         self._retry = None
 
     def publish(self, msg: Any) -> None:
-        self.held.append(msg)
+        if not self.held and self.gate.check():
+            self.pub.publish(msg)
+            return
+        self.held.append(copy.deepcopy(msg))  # held: a copy, as the caller may reuse the message
         self._flush()
         if self.held and self._retry is None:
             self._retry = self.node.create_timer(0.005, self._flush)
