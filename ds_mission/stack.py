@@ -392,19 +392,24 @@ class PolicySwapper:
             self.asked.append(({"at": at, "asked_at": now, "policy": candidate, "file": file}, future))
         return False
 
+    @staticmethod
+    def _answer(future: Any) -> Any:
+        """The policy node's ``SetParametersResult`` for one swap, or None while it has not answered."""
+        return future.result().results[0] if future.done() else None
+
     def settled(self) -> bool:
         """Every swap asked for has its answer, and each accepted one its ``/ds/policy_status``
         (a swap asked for late in a fast lockstep flight may be answered after the outcome)."""
-        return all(future.done() and (not future.result().results[0].successful
-                                      or record["file"] in self.monitor.swapped_after)
-                   for record, future in self.asked)
+        answers = [(record, self._answer(future)) for record, future in self.asked]
+        return all(answer is not None and (not answer.successful or record["file"] in self.monitor.swapped_after)
+                   for record, answer in answers)
 
     def report(self) -> list[dict[str, Any]]:
         """One record per swap asked for: accepted or refused (with the node's reason), and the sim
         time after which the new file flies (from ``/ds/policy_status``)."""
         out = []
         for record, future in self.asked:
-            answer = future.result().results[0] if future.done() else None
+            answer = self._answer(future)
             flies_after = self.monitor.swapped_after.get(record["file"], float("nan"))
             out.append({**record, "accepted": bool(answer and answer.successful),
                         "reason": answer.reason if answer else "no answer from the policy node",
