@@ -258,9 +258,13 @@ PROFILES: dict[str, TrainConfig] = {
     # The paper track (the ablation studies and paper.pt): the fast recipe on the paper's distribution
     # only (static targets at 512 m, no observation noise, no far or moving targets) and one thread
     # (two trials share the two cores). Weak wind and the psi_t ends are sampled harder, a
-    # re-weighting inside the paper's own distribution that the cards name.
+    # re-weighting inside the paper's own distribution that the cards name. 80 M steps (the studies'
+    # --budget-steps): the aid-free fast run that reached 94.1 % had 78.8 M. The selection evaluation
+    # runs every 10 M steps, not 2 M: at 2 M it took 12.7 % of a trial's CPU (docs/performance.md),
+    # and the paper's protocol scores the late snapshots, not the selected file.
     "paper_track": TrainConfig(
-        total_steps=150_000_000,
+        total_steps=80_000_000,
+        eval_every_steps=10_000_000,
         env=EnvSettings(weak_wind_fraction=0.4, psi_t_edge_fraction=0.5),
         ppo=PPOConfig(final_learning_rate=1e-5, long_horizon_from=0.2),
     ),

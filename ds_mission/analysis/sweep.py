@@ -2,17 +2,20 @@
 (and ``--gpus-per-trial`` GPUs).
 
     python -m ds_mission.sweep --study obs|reward|arch|FILE --seeds K [--seeds-of NAME=K ...] [--only NAME ...]
-        --budget-minutes M --out DIR [--profile ppo] [--episodes 1000] [--workers 2] [--address ADDR]
-        [--gpus-per-trial G]
+        (--budget-steps N | --budget-minutes M | both) --out DIR [--profile ppo] [--episodes 1000]
+        [--workers 2] [--address ADDR] [--gpus-per-trial G]
 
 A trial trains ``python -m ds_policy.train --config PROFILE`` with its configuration's
-overrides, ``seed=k``, ``budget_minutes=M`` of CPU time (``budget_clock=cpu``: the same compute
-for every trial however loaded the machine is, and paused trials lose nothing), one torch thread
-and ``device=cpu`` (``device=cuda`` with ``--gpus-per-trial G``: Ray reserves G GPUs, fractions
-allowed, for the task) into ``DIR/<study>/<config>/seed<k>``, then evaluates itself by the
-paper's protocol: the mean Test SR of its fixed late snapshots (``snapshot_*.pt``, 80-100 % of
-the budget), ``episodes`` missions each of the paper's test distribution (seeds 0 ..), and the
-run's Training SR (last quarter, :mod:`ds_policy.run`). It writes ``result.json`` next to the run.
+overrides, ``seed=k``, one torch thread and ``device=cpu`` (``device=cuda`` with
+``--gpus-per-trial G``: Ray reserves G GPUs, fractions allowed, for the task) into
+``DIR/<study>/<config>/seed<k>``, for its budget: ``--budget-steps N`` environment steps
+(``total_steps=N``: the paper's protocol, the same learning on any machine) and/or
+``--budget-minutes M`` of CPU time (``budget_minutes=M budget_clock=cpu``: paused trials lose
+nothing, but the steps M minutes buy differ by machine and load, docs/training.md). With both,
+the run ends at whichever it reaches first. Then the trial evaluates itself by the paper's
+protocol: the mean Test SR of its fixed late snapshots (``snapshot_*.pt``, 80-100 % of the
+run), ``episodes`` missions each of the paper's test distribution (seeds 0 ..), and the run's
+Training SR (last quarter, :mod:`ds_policy.run`). It writes ``result.json`` next to the run.
 
 Storage, with or without a shared folder (docs/cluster.md): the driver writes a marker file with
 a fresh token into ``DIR``. A node that sees it (the driver's own, or one mounting the same
@@ -34,8 +37,8 @@ terminal. ``FILE`` is a JSON or YAML list of ``{"name": ..., "overrides": [...],
 each trial's final snapshot policy (small files only) to ``DIR`` (the repository's
 ``docs/results/ablations``).
 
-Refused before any trial starts (one line on stderr, exit 2): a count below 1, a budget that is
-not a finite number > 0, an unknown study, profile, configuration or override, an ``--out`` that
+Refused before any trial starts (one line on stderr, exit 2): a count below 1, no budget, a
+budget that is not a finite number > 0, an unknown study, profile, configuration or override, an ``--out`` that
 cannot be written, and ``--gpus-per-trial`` where no node of the cluster has that many GPUs.
 """
 
@@ -80,10 +83,17 @@ class Trial:
     seed: int
     profile: str
     overrides: tuple[str, ...]
-    budget_minutes: float
+    budget_minutes: float  # CPU minutes; 0: no time budget
     episodes: int
     run_dir: str  # on the driver
     device: str = "cpu"  # the trainer's device: cpu, or cuda on the GPUs Ray reserved for the task
+    budget_steps: int = 0  # environment steps (total_steps); 0: the profile's own
+
+    def budget_settings(self) -> list[str]:
+        """The trainer's settings of this trial's budget (after the configuration's overrides)."""
+        steps = [f"total_steps={self.budget_steps}"] if self.budget_steps else []
+        minutes = [f"budget_minutes={self.budget_minutes}", "budget_clock=cpu"] if self.budget_minutes else []
+        return steps + minutes
 
     @property
     def result_path(self) -> Path:
@@ -147,13 +157,13 @@ def load_study(spec: str) -> tuple[str, dict[str, tuple[str | None, list[str]]]]
 
 def plan(study: str, configs: dict[str, tuple[str | None, list[str]]], seeds: int, profile: str,
          budget_minutes: float, episodes: int, out: Path, seeds_of: dict[str, int] | None = None,
-         device: str = "cpu") -> list[Trial]:
+         device: str = "cpu", budget_steps: int = 0) -> list[Trial]:
     """Every (configuration, seed) as a :class:`Trial`: seeds 1 .. ``seeds`` (1 .. ``seeds_of[name]``
     for the configurations named there), seed-major (every configuration's seed 1 first), so that a
     sweep stopped early has seen every configuration."""
     counts = {name: (seeds_of or {}).get(name, seeds) for name in configs}
     return [Trial(study, name, seed, configs[name][0] or profile, tuple(configs[name][1]), budget_minutes, episodes,
-                  str(out / study / name.replace("/", "-") / f"seed{seed}"), device)
+                  str(out / study / name.replace("/", "-") / f"seed{seed}"), device, budget_steps)
             for seed in range(1, max(counts.values()) + 1) for name in configs if seed <= counts[name]]
 
 
@@ -191,7 +201,7 @@ def train_and_evaluate(trial: Trial, where: Path) -> dict[str, Any]:
     started = time.time()
     try:
         argv = ["--config", trial.profile, "--run-dir", str(where), *trial.overrides, f"seed={trial.seed}",
-                f"budget_minutes={trial.budget_minutes}", "budget_clock=cpu", "threads=1", f"device={trial.device}"]
+                *trial.budget_settings(), "threads=1", f"device={trial.device}"]
         # a trial folder without a checkpoint holds nothing to keep (a finished trial is skipped
         # before this, a failed one is tried again): start it over
         argv.append("--resume" if (where / CHECKPOINT).exists() else "--force")
@@ -260,11 +270,21 @@ def store(trial: Trial, result: dict[str, Any]) -> dict[str, Any]:
 
 
 def finished(trial: Trial) -> dict[str, Any] | None:
-    """The stored result of a trial that completed (status ok), else None."""
+    """The stored result of a trial that completed (status ok), else None. ``ValueError`` where
+    the stored trial had another profile, overrides or budget: its folder is not this trial's."""
     if not trial.result_path.exists():
         return None
     result = json.loads(trial.result_path.read_text())
-    return result if result.get("status") == "ok" else None
+    if result.get("status") != "ok":
+        return None
+    stored = (result.get("profile"), tuple(result.get("overrides", ())), result.get("budget_minutes"),
+              result.get("budget_steps", 0))
+    if stored != (trial.profile, trial.overrides, trial.budget_minutes, trial.budget_steps):
+        raise ValueError(f"{trial.result_path} holds a finished trial of profile {stored[0]}, overrides "
+                         f"{list(stored[1])}, {stored[2]} CPU-minutes and {stored[3]} steps, not this sweep's "
+                         f"({trial.profile}, {list(trial.overrides)}, {trial.budget_minutes}, {trial.budget_steps}); "
+                         "give another --out")
+    return result
 
 
 def check_gpus(ray: Any, gpus: float) -> None:
@@ -280,7 +300,8 @@ def run_sweep(trials: list[Trial], out: Path, workers: int, address: str | None,
               gpus: float = 0.0) -> list[dict[str, Any]]:
     """Results of every trial (in the order given): stored ones reused, the rest run as Ray tasks
     of one CPU and ``gpus`` GPUs each, their files in ``out`` (the driver's folder) wherever they
-    ran. ``ValueError`` (before any trial starts) where no node has ``gpus`` GPUs."""
+    ran. ``ValueError`` (before any trial starts) where no node has ``gpus`` GPUs, or where ``out``
+    holds a finished trial of another budget or configuration."""
     results: list[dict[str, Any] | None] = [finished(t) for t in trials]
     todo = [i for i, r in enumerate(results) if r is None]
     progress(f"{len(trials)} trials: {len(trials) - len(todo)} done before, {len(todo)} to run")
@@ -334,8 +355,10 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
                         help="another seed count for one configuration (repeatable), e.g. --seeds-of E1=3")
     parser.add_argument("--only", action="append", default=[], metavar="NAME",
                         help="run only these configurations of the study (repeatable); the others keep their results")
-    parser.add_argument("--budget-minutes", type=positive_float, required=True,
-                        help="training CPU minutes per trial (budget_clock=cpu)")
+    parser.add_argument("--budget-steps", type=positive_int, default=0, metavar="N",
+                        help="environment steps per trial (total_steps=N; the schedule and snapshots span them)")
+    parser.add_argument("--budget-minutes", type=positive_float, default=0.0, metavar="M",
+                        help="training CPU minutes per trial (budget_clock=cpu); with --budget-steps, a cap")
     parser.add_argument("--profile", default="ppo", choices=sorted(PROFILES), help="training profile")
     parser.add_argument("--episodes", type=positive_int, default=1000, help="test missions per snapshot")
     parser.add_argument("--workers", type=positive_int, default=2, help="local Ray CPUs (trials at a time)")
@@ -368,6 +391,8 @@ def main(argv: list[str] | None = None) -> int:
 
     args = parse_args(argv)
     try:
+        if not (args.budget_steps or args.budget_minutes):
+            raise ValueError("give a budget per trial: --budget-steps N and/or --budget-minutes M")
         study, configs, seeds_of = selected_study(args)
         check_output_dir(args.out)
         if args.publish is not None:
@@ -378,7 +403,7 @@ def main(argv: list[str] | None = None) -> int:
     # absolute: a Ray worker's current folder is not the driver's (another node, or a shared folder
     # mounted there)
     trials = plan(study, configs, args.seeds, args.profile, args.budget_minutes, args.episodes, args.out.absolute(),
-                  seeds_of, device)
+                  seeds_of, device, args.budget_steps)
     try:
         results = run_sweep(trials, args.out.absolute(), args.workers, args.address, gpus=args.gpus_per_trial)
     except (ValueError, ConnectionError) as exc:
@@ -387,7 +412,8 @@ def main(argv: list[str] | None = None) -> int:
         print(f"{TOOL}: interrupted; finished trials are kept in {args.out}, the same command continues",
               file=sys.stderr, flush=True)
         return INTERRUPTED
-    budget = {"minutes_per_trial": args.budget_minutes, "clock": "cpu", "profile": args.profile,
+    budget = {"minutes_per_trial": args.budget_minutes or None, "steps_per_trial": args.budget_steps or None,
+              "clock": "steps" if args.budget_steps else "cpu", "profile": args.profile,
               "algorithm": PROFILES[args.profile].algorithm, "trials_at_a_time": args.workers,
               "test_episodes_per_snapshot": args.episodes, "address": args.address,
               "gpus_per_trial": args.gpus_per_trial}
