@@ -1,13 +1,14 @@
 """Training throughput per algorithm and profile on this machine.
 
-    OMP_NUM_THREADS=1 python benchmarks/train_throughput.py [--profiles ppo sac paper] [--threads 1]
+    OMP_NUM_THREADS=1 python benchmarks/train_throughput.py [--profiles ppo sac paper] [--threads 1] [--compile]
     python benchmarks/train_throughput.py --log runs/ppo/log.csv     # minutes to 50/90/95/97/98 % SR
     python benchmarks/train_throughput.py --log A/log.csv B/log.csv --plot sr.png [--card P.json]  # SR against minutes
 
 For PPO: environment decision steps/s while collecting a rollout, gradient updates/s (one update
 = one minibatch step of actor and critic) and the resulting end-to-end steps/s of an iteration.
 For SAC: gradient updates/s at the profile's batch size and the end-to-end steps/s implied by the
-profile's update ratio. ``--log`` reads training logs (``log.csv``) and prints when the
+profile's update ratio. ``--compile``: PPO's actor and critic networks through ``torch.compile``
+(inductor) for the update figure, to compare with the eager one. ``--log`` reads training logs (``log.csv``) and prints when the
 deterministic selection SR first reached 50 %, 90 %, 95 %, 97 % and 98 %; ``--plot`` draws their
 selection SR against minutes of training (PNG).
 """
@@ -41,7 +42,7 @@ def _timed(fn, seconds: float) -> float:
     return count / (time.perf_counter() - start)
 
 
-def ppo_figures(cfg: TrainConfig, seconds: float) -> dict[str, float]:
+def ppo_figures(cfg: TrainConfig, seconds: float, compiled: bool = False) -> dict[str, float]:
     env = DynamicSoaringVectorEnv(cfg.env.num_envs, training_env_config(cfg.env, (0.0, 180.0)))
     agent = PPOAgent(env.single_observation_space.shape[0], cfg)
     obs, _ = env.reset(seed=0)
@@ -57,6 +58,8 @@ def ppo_figures(cfg: TrainConfig, seconds: float) -> dict[str, float]:
              "advantages": torch.randn(n), "returns": torch.randn(n)}
     one_pass = PPOAgent(obs.shape[1], cfg)
     one_pass.cfg = type(cfg.ppo)(**{**cfg.ppo.__dict__, "epochs": 1})
+    if compiled:  # the first timed call compiles (forward and backward graphs)
+        one_pass.actor.mean, one_pass.critic = torch.compile(one_pass.actor.mean), torch.compile(one_pass.critic)
     generator = torch.Generator().manual_seed(0)
     update_rate = _timed(lambda: one_pass.update(batch, generator), seconds)
     samples = cfg.env.num_envs * cfg.ppo.rollout_steps
@@ -139,6 +142,7 @@ def main() -> None:
     parser.add_argument("--profiles", nargs="*", default=["ppo", "ppo_finetune", "sac", "paper"])
     parser.add_argument("--threads", type=int, default=1)
     parser.add_argument("--seconds", type=float, default=3.0)
+    parser.add_argument("--compile", action="store_true", help="PPO's networks through torch.compile")
     parser.add_argument("--log", type=Path, nargs="*", default=[], help="training logs to read milestones from")
     parser.add_argument("--plot", type=Path, default=None, help="with --log: draw SR against minutes into this PNG")
     parser.add_argument("--card", type=Path, nargs="*", default=[],
@@ -154,7 +158,7 @@ def main() -> None:
     print(f"torch threads: {args.threads}")
     for name in args.profiles:
         cfg = PROFILES[name]
-        figures = ppo_figures(cfg, args.seconds) if cfg.algorithm == "ppo" else sac_figures(cfg, args.seconds)
+        figures = ppo_figures(cfg, args.seconds, args.compile) if cfg.algorithm == "ppo" else sac_figures(cfg, args.seconds)
         text = ", ".join(f"{k} {v:,.0f}" if v >= 10 else f"{k} {v:.2f}" for k, v in figures.items())
         print(f"{name:13s} ({cfg.algorithm}, {cfg.env.num_envs} envs, hidden {cfg.network.actor_hidden}): {text}")
         hours_per_million = 1e6 / figures["end-to-end steps/s"] / 3600

@@ -167,6 +167,15 @@ def a_study(work: Path) -> None:
         (work / f"{name}.json").write_text(json.dumps(study))
 
 
+def a_finished_trial(work: Path) -> None:
+    """The good study with its one trial finished at 5 CPU-minutes in the sweep's ``--out``."""
+    a_study(work)
+    trial = work / "sweep" / "good" / "E1" / "seed1"
+    trial.mkdir(parents=True)
+    (trial / "result.json").write_text(json.dumps({"status": "ok", "profile": "tiny", "overrides": TINY_TRIAL,
+                                                   "budget_minutes": 5.0, "budget_steps": 0}))
+
+
 def sweep_argv(work: Path, study: str, *extra: str) -> list[str]:
     return ["--study", str(work / f"{study}.json"), "--profile", "tiny", "--budget-minutes", "1", *extra,
             "--out", str(work / "sweep")]
@@ -270,12 +279,16 @@ ROWS = [
     *[Row(f"sweep {' '.join(extra)}", sweep.main, lambda w, extra=extra: sweep_argv(w, "good", *extra), CANNOT_RUN,
           expected, a_study) for extra, expected in (
         (("--budget-minutes", "nan"), "must be finite"), (("--budget-minutes", "inf"), "must be finite"),
-        (("--budget-minutes", "0"), "must be a finite number > 0"),
+        (("--budget-minutes", "0"), "must be a finite number > 0"), (("--budget-steps", "0"), "must be an integer >= 1"),
         (("--workers", "0"), "--workers: must be an integer >= 1"), (("--seeds", "0"), "--seeds: must be an integer >= 1"),
         (("--episodes", "-3"), "--episodes: must be an integer >= 1"),
         (("--gpus-per-trial", "1.5"), "a fraction up to 1 or a whole number"),
         (("--gpus-per-trial", "nan"), "a fraction up to 1 or a whole number"),
         (("--only", "E7"), "--only ['E7']: not configurations"))],
+    Row("sweep no budget", sweep.main, lambda w: [a for a in sweep_argv(w, "good") if a not in ("--budget-minutes", "1")],
+        CANNOT_RUN, "give a budget per trial", a_study),
+    Row("sweep --out holds a trial of another budget", sweep.main, lambda w: sweep_argv(w, "good"), CANNOT_RUN,
+        "holds a finished trial of profile tiny", a_finished_trial),
     Row("sweep study override unknown", sweep.main, lambda w: sweep_argv(w, "unknown_override"), CANNOT_RUN,
         "configuration 'E1': unknown setting 'ppo.nope'", a_study),
     Row("sweep study section unknown", sweep.main, lambda w: sweep_argv(w, "unknown_section"), CANNOT_RUN,

@@ -26,7 +26,7 @@ def test_two_trial_sweep_writes_the_table_resumes_and_reports_a_failure(tmp_path
     assert table["E1"]["status"] == ["ok"] and table["E2"]["status"] == ["ok"]
     assert 0.0 <= table["E1"]["test_sr"][0] <= 1.0 and len(table["E1"]["policy_files"][0]) == 2
     assert table["broken"]["status"] == ["failed"] and "observation_set" in table["broken"]["errors"][0]
-    assert data["budget"]["mine"]["minutes_per_trial"] == 5.0
+    assert data["budget"]["mine"]["minutes_per_trial"] == 5.0 and data["budget"]["mine"]["clock"] == "cpu"
     report = (out / "report.md").read_text()
     assert "| E1 | 1 |" in report and "broken" in report and (out / "curves_mine.png").stat().st_size > 0
     done = {name: (out / "mine" / name / "seed1" / "result.json").stat().st_mtime_ns for name in ("E1", "E2")}
@@ -138,3 +138,22 @@ def _cmdline(proc_dir) -> bytes:
         return (proc_dir / "cmdline").read_bytes()
     except OSError:
         return b""
+
+
+def test_budget_in_steps_minutes_or_both(tmp_path):
+    """--budget-steps sets total_steps (the schedule spans it); --budget-minutes the CPU clock; both:
+    whichever comes first; the report says which and gives the flags back."""
+    from ds_mission.analysis.ablation_report import budget_flags, budget_words
+    from ds_mission.analysis.sweep import plan
+
+    _, configs = load_study("obs")
+    steps, minutes, both = (plan("obs", configs, 1, "paper_track", m, 10, tmp_path, budget_steps=n)[0].budget_settings()
+                            for m, n in ((0.0, 80_000_000), (30.0, 0), (90.0, 80_000_000)))
+    assert steps == ["total_steps=80000000"]
+    assert minutes == ["budget_minutes=30.0", "budget_clock=cpu"]
+    assert both == ["total_steps=80000000", "budget_minutes=90.0", "budget_clock=cpu"]
+    assert budget_words({"steps_per_trial": 80_000_000}) == "80 M environment steps"
+    assert budget_words({"minutes_per_trial": 30.0}).startswith("30 CPU-minutes")
+    assert "whichever comes first" in budget_words({"steps_per_trial": 80_000_000, "minutes_per_trial": 90.0})
+    assert budget_flags({"steps_per_trial": 80_000_000, "minutes_per_trial": 90.0}) == \
+        "--budget-steps 80000000 --budget-minutes 90"

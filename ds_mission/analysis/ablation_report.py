@@ -70,7 +70,8 @@ NOTES = {
 }
 # the lists of a configuration row in ablations.json, one entry per seed
 ROW_LISTS = ("seeds", "training_sr", "test_sr", "snapshot_test_sr", "status", "policy_files", "errors",
-             "t_star_share", "sir", "two_phase", "curriculum_range_deg", "test_sr_paper_range")
+             "t_star_share", "sir", "two_phase", "curriculum_range_deg", "test_sr_paper_range", "steps",
+             "cpu_minutes")
 PUBLISHED_POLICY_BYTES = 1_000_000  # policy files larger than this are not copied into the docs
 
 
@@ -109,6 +110,8 @@ def merge(path: Path, study: str, results: list[dict[str, Any]], budget: dict[st
         row["two_phase"].append(two_phase or None)
         row["curriculum_range_deg"].append((extra or {}).get("curriculum_range_deg"))
         row["test_sr_paper_range"].append((extra or {}).get("test_sr_paper_range"))
+        row["steps"].append(r.get("steps"))
+        row["cpu_minutes"].append(r.get("cpu_minutes"))
     for row in table.values():
         if all(v is None for v in row["test_sr_paper_range"]):
             del row["test_sr_paper_range"]  # only where the paper trained on another range
@@ -216,8 +219,40 @@ def reference_rows(study: str, data: dict[str, Any]) -> dict[str, dict[str, Any]
     is the observation study's E1 when both ran at the same budget and profile."""
     if study != "gamma" or "E1" not in data["studies"].get("obs", {}):
         return {}
-    same = all(data["budget"].get("obs", {}).get(k) == data["budget"]["gamma"].get(k) for k in ("minutes_per_trial", "profile"))
+    same = all(data["budget"].get("obs", {}).get(k) == data["budget"]["gamma"].get(k)
+               for k in ("minutes_per_trial", "steps_per_trial", "profile"))
     return {"0.995 then 0.999 (obs E1)": data["studies"]["obs"]["E1"]} if same else {}
+
+
+def budget_words(budget: dict[str, Any]) -> str:
+    """A study's budget per trial in words: environment steps and/or CPU minutes."""
+    parts = []
+    if budget.get("steps_per_trial"):
+        parts.append(f"{budget['steps_per_trial'] / 1e6:g} M environment steps")
+    if budget.get("minutes_per_trial"):
+        cap = " at most" if parts else ""
+        parts.append(f"{cap}{budget['minutes_per_trial']:g} CPU-minutes (the trial process's CPU time)")
+        if len(parts) == 2:
+            return f"{parts[0]} ({parts[1].strip()}, whichever comes first)"
+    return parts[0] if parts else "-"
+
+
+def budget_flags(budget: dict[str, Any]) -> str:
+    """The sweep's budget flags that give ``budget``."""
+    flags = [f"--budget-steps {budget['steps_per_trial']}"] if budget.get("steps_per_trial") else []
+    if budget.get("minutes_per_trial"):
+        flags.append(f"--budget-minutes {budget['minutes_per_trial']:g}")
+    return " ".join(flags)
+
+
+def spent_words(table: dict[str, dict[str, Any]]) -> str:
+    """The environment steps and CPU minutes the study's trials used (range over its trials)."""
+    steps = [s for row in table.values() for s in row.get("steps", []) if s]
+    minutes = [m for row in table.values() for m in row.get("cpu_minutes", []) if m]
+    if not steps:
+        return "not recorded"
+    words = f"{min(steps) / 1e6:.1f}-{max(steps) / 1e6:.1f} M steps"
+    return words + (f" in {min(minutes):.0f}-{max(minutes):.0f} CPU-minutes of training" if minutes else "")
 
 
 def report_text(data: dict[str, Any]) -> str:
@@ -229,25 +264,25 @@ def report_text(data: dict[str, Any]) -> str:
              "configuration's mean: mean +- std over the snapshots) and over seeds (each seed's 5-snapshot mean, "
              "then mean +- std, ddof 1, over seeds). Training SR: the episodes that end in the last quarter of "
              "each run (`docs/training.md`), mean +- std over seeds. The paper's numbers are after 2e8 steps of "
-             "SAC on GPUs; ours are at the CPU budget stated per study. An ordering between two configurations "
+             "SAC on GPUs; ours are at the budget stated per study. An ordering between two configurations "
              "whose means lie within their spreads is marked not resolved at this budget.", ""]
     for study, table in data["studies"].items():
         budget = data["budget"].get(study, {})
         table = {**table, **reference_rows(study, data)}
         seeds = Counter(len(r["seeds"]) for r in table.values()).most_common(1)[0][0]
         more = " ".join(f'--seeds-of "{name}={len(r["seeds"])}"' for name, r in table.items() if len(r["seeds"]) != seeds)
-        clock = "CPU-minutes (the trial process's CPU time)" if budget.get("clock") == "cpu" else "minutes"
         count = budget.get("test_episodes_per_snapshot", 1000)
         episodes = f" --episodes {count}" if count != 1000 else ""  # the sweep's default
         paper_range = any("test_sr_paper_range" in row for row in table.values())
         lines += [f"## {study}", "",
-                  f"Budget: {budget.get('minutes_per_trial')} {clock} of `{budget.get('profile')}` "
+                  f"Budget: {budget_words(budget)} of `{budget.get('profile')}` "
                   f"({budget.get('algorithm', 'ppo').upper()}) training per trial, one torch thread, "
                   f"{budget.get('trials_at_a_time')} trials at a time; "
-                  f"{budget.get('test_episodes_per_snapshot')} test missions per snapshot.", "",
+                  f"{budget.get('test_episodes_per_snapshot')} test missions per snapshot. "
+                  f"Measured per trial: {spent_words(table)}.", "",
                   *([NOTES[study], ""] if study in NOTES else []),
                   f"Command: `python -m ds_mission.sweep --study {study} --seeds {seeds}{' ' + more if more else ''} "
-                  f"--budget-minutes {budget.get('minutes_per_trial')} --profile {budget.get('profile')}{episodes} "
+                  f"{budget_flags(budget)} --profile {budget.get('profile')}{episodes} "
                   "--out DIR`", "",
                   "| configuration | seeds | Training SR (ours) | Training SR (paper) | Test SR, paper's protocol (ours) "
                   "| Test SR over seeds (ours) | Test SR (paper) | psi_t range reached (deg) |"

@@ -213,7 +213,7 @@ def train_and_evaluate(trial: Trial, where: Path) -> dict[str, Any]:
         rates = snapshot_success_rates([str(where / name) for name in files], trial.episodes)
         result.update(status="ok", training_sr=summary["training_sr"], test_sr=float(np.mean(rates)),
                       snapshot_test_sr=rates, policy_files=[str(Path(trial.run_dir) / f) for f in files],
-                      steps=summary["steps"], minutes=summary["minutes"])
+                      steps=summary["steps"], minutes=summary["minutes"], cpu_minutes=summary.get("cpu_minutes"))
     except BaseException as exc:  # SystemExit of the trainer included: the trial fails, the sweep goes on
         result["error"] = f"{type(exc).__name__}: {exc}"
         result["traceback"] = traceback.format_exc(limit=5)
