@@ -27,6 +27,7 @@ import plot_bag  # noqa: E402
 import record_video  # noqa: E402
 import replay  # noqa: E402
 import run_stack  # noqa: E402
+import paper_track_studies  # noqa: E402
 import ship_paper_policy  # noqa: E402
 import swap_policy  # noqa: E402
 from ds_mission.analysis import evaluate  # noqa: E402
@@ -176,6 +177,14 @@ def a_finished_trial(work: Path) -> None:
                                                    "budget_minutes": 5.0, "budget_steps": 0}))
 
 
+def a_finished_e1(work: Path) -> None:
+    """The observation study's E1 seed 1 finished at 30 CPU-minutes (the budget before steps)."""
+    trial = work / "sweep" / "obs" / "E1" / "seed1"
+    trial.mkdir(parents=True)
+    (trial / "result.json").write_text(json.dumps({"status": "ok", "profile": "paper_track", "budget_steps": 0,
+                                                   "overrides": ["env.observation_set=E1"], "budget_minutes": 30.0}))
+
+
 def sweep_argv(work: Path, study: str, *extra: str) -> list[str]:
     return ["--study", str(work / f"{study}.json"), "--profile", "tiny", "--budget-minutes", "1", *extra,
             "--out", str(work / "sweep")]
@@ -297,6 +306,13 @@ ROWS = [
         CANNOT_RUN, "is a file", lambda w: (a_study(w), a_file(w))),
     Row("sweep --publish under a file", sweep.main, lambda w: sweep_argv(w, "good", "--publish", str(w / "file" / "d")),
         CANNOT_RUN, "--publish", lambda w: (a_study(w), a_file(w))),
+    # scripts/paper_track_studies.py: the folder, the step
+    Row("paper_track_studies --out under a file", paper_track_studies.main, lambda w: ["--out", str(w / "file" / "p")],
+        CANNOT_RUN, "is a file", a_file),
+    Row("paper_track_studies --from unknown", paper_track_studies.main, lambda w: ["--out", str(w / "p"), "--from", "E9"],
+        CANNOT_RUN, "invalid choice: 'E9'"),
+    Row("paper_track_studies a finished trial of another budget", paper_track_studies.main,
+        lambda w: ["--out", str(w / "sweep")], CANNOT_RUN, "holds a finished trial of profile", a_finished_e1),
     # scripts/ship_paper_policy.py: a sweep without finished E1 trials
     Row("ship_paper_policy no E1 trial", ship_paper_policy.main, lambda w: ["--sweep", str(w)], CANNOT_RUN,
         "no finished E1 trial"),

@@ -1,0 +1,73 @@
+"""The paper track's studies, in order, as one command that resumes (docs/training.md, "The paper track").
+
+    python scripts/paper_track_studies.py --out runs/paper [--workers 2] [--from STEP] [--dry-run]
+
+Each step is one ``python -m ds_mission.sweep`` into the same ``--out`` (run in this process,
+with its own local Ray session), every PPO trial at :data:`STEPS` environment steps of the
+``paper_track`` profile:
+
+1. ``E1``: the observation study's reference set, 6 seeds (the issue asks for 5; the sixth fills
+   the second core that an odd count leaves idle). Its Test SR says whether the budget stands.
+2. ``gamma``: the paper's constant 0.995 (its other row, the switch to 0.999, is E1).
+3. ``obs``: the other six observation sets, 2 seeds each (E1's trials are reused).
+4. ``reward``: Rwd.1-Rwd.4 at xi_edot = 5, 2 seeds each.
+5. ``algorithm``: SAC (``paper_track_sac``), 2 seeds at 180 CPU-minutes each, both cores busy.
+
+A finished trial is never run again, so after any stop the same command continues where it
+stopped; ``--from STEP`` starts at a later step. The run stops at the first step whose sweep
+fails (a failed trial, or input it refuses) with that sweep's exit code. ``--dry-run`` prints
+the commands and runs nothing. The architecture study is not a step: at equal steps its larger
+networks cost 8-30x a 128x128 trial here (docs/cluster.md gives the GPU command).
+"""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+from ds_mission.analysis.sweep import main as sweep_main
+from ds_mission.exit_codes import CANNOT_RUN, ArgumentParser, fail
+from ds_sim.command_line import check_output_dir, positive_int
+
+TOOL = "python scripts/paper_track_studies.py"
+STEPS = 80_000_000  # environment steps per PPO trial (docs/training.md: why steps, why 80 M)
+E1_SEEDS = 6
+PPO_BUDGET = ["--profile", "paper_track", "--budget-steps", str(STEPS)]
+PLAN: dict[str, list[str]] = {
+    "E1": ["--study", "obs", "--only", "E1", "--seeds", str(E1_SEEDS), *PPO_BUDGET],
+    "gamma": ["--study", "gamma", "--seeds", "2", *PPO_BUDGET],
+    "obs": ["--study", "obs", "--seeds", "2", "--seeds-of", f"E1={E1_SEEDS}", *PPO_BUDGET],
+    "reward": ["--study", "reward", "--seeds", "2", *PPO_BUDGET],
+    "algorithm": ["--study", "algorithm", "--seeds", "2", "--profile", "paper_track", "--budget-minutes", "180"],
+}
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = ArgumentParser(prog=TOOL, description=__doc__.split("\n\n")[0])
+    parser.add_argument("--out", type=Path, required=True, help="the sweeps' folder (trials and tables)")
+    parser.add_argument("--workers", type=positive_int, default=2, help="trials at a time")
+    parser.add_argument("--from", dest="start", choices=list(PLAN), default="E1", help="the first step to run")
+    parser.add_argument("--dry-run", action="store_true", help="print the commands, run nothing")
+    args = parser.parse_args(argv)
+    try:
+        check_output_dir(args.out)
+    except ValueError as exc:
+        return fail(TOOL, exc)
+    steps = list(PLAN)[list(PLAN).index(args.start):]
+    for number, step in enumerate(steps, 1):
+        sweep_argv = [*PLAN[step], "--workers", str(args.workers), "--out", str(args.out)]
+        print(f"[{number}/{len(steps)}] {step}: python -m ds_mission.sweep {' '.join(sweep_argv)}", flush=True)
+        if args.dry_run:
+            continue
+        code = sweep_main(sweep_argv)
+        if code == CANNOT_RUN:  # refused before any trial: the sweep's own line says why
+            return code
+        if code != 0:
+            print(f"{TOOL}: step {step} ended with exit code {code} (a failed trial); the same command "
+                  "runs it again", file=sys.stderr, flush=True)
+            return code
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
