@@ -35,7 +35,7 @@ setup(
         "pyyaml>=6",
         "foxglove-sdk==0.30.3",
     ],
-    extras_require={"test": ["pytest>=8", "stable-baselines3==2.9.2", "moviepy==2.2.1", "websockets==17.4"]},
+    extras_require={"test": ["pytest>=8", "pytest-xdist==3.8.0", "stable-baselines3==2.9.2", "moviepy==2.2.1", "websockets==17.4"]},
     entry_points={
         "console_scripts": [
             "ds-sim-node = ds_sim.sim_node:main",

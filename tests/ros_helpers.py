@@ -4,6 +4,7 @@ subprocess runs, a launcher to act on while it flies."""
 from __future__ import annotations
 
 import fcntl
+import itertools
 import json
 import os
 import random
@@ -111,10 +112,18 @@ def bag_flight(path: str | Path) -> BagFlight:
                      np.array(rows["at"])[order], rows["ms"], rows["ss"], rows["ps"])
 
 
+# This process's share of the stack domains 101-232 (conftest's run-wide domains are 1-100): under
+# xdist (`-n N`) worker w takes every N-th one from 101 + w, so the workers' stacks never meet.
+_WORKER = int(os.environ.get("PYTEST_XDIST_WORKER", "gw0").lstrip("gw") or "0")
+_STACK_DOMAINS = list(range(101 + _WORKER, 233, int(os.environ.get("PYTEST_XDIST_WORKER_COUNT", "1"))))
+_stack_numbers = itertools.count(random.SystemRandom().randrange(len(_STACK_DOMAINS)))
+
+
 def fresh_domain() -> str:
-    """A ROS domain for one stack of a test, drawn from 101-232 (conftest's run-wide domains are
-    1-100): two test runs on one machine, or two stacks of one run, must not hear each other."""
-    return str(random.SystemRandom().randint(101, 232))
+    """A ROS domain for one stack of a test: the next of this process's share (from a random
+    start, so that two test runs on one machine rarely meet), so two stacks of one run, or of
+    two xdist workers, never hear each other."""
+    return str(_STACK_DOMAINS[next(_stack_numbers) % len(_STACK_DOMAINS)])
 
 
 def run_script(args: list[str], timeout: float, env: dict[str, str] | None = None,
