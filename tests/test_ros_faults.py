@@ -141,7 +141,8 @@ def test_policy_killed_mid_flight_lockstep_ends_with_the_reason(tmp_path, polici
                            options={"state": {"z": 60.0}})) as d:
         d.wait(lambda: d.sim_time() > 0.5, 90, "the flight to get going")
         d.kill("policy")
-        d.wait(lambda: d.monitor.done, 30, "the outcome")
+        # settled: the flight is on record (the recorder holds the final mission status too)
+        d.wait(lambda: d.monitor.done and d.monitor.settled(), 60, "the outcome on record")
         status = d.monitor.mission.values
     assert status["outcome"] == "timeout" and "policy silent" in status["reason"]
     assert is_finalized(tmp_path / "bag")

@@ -147,10 +147,17 @@ def run_cells(
     return results  # type: ignore[return-value]
 
 
+# Ray waits a fixed 30 s for a new local node's raylet to register; on a machine whose cores are
+# all busy (training beside a test run) that can pass: the start is tried again, this often.
+LOCAL_START_ATTEMPTS = 3
+
+
 def _start_ray(workers: int, address: str | None = None, temp_dir: str | None = None) -> Any:
     """Ray, reused if running: with ``address``, the existing cluster there (joined as it is);
     without, a local instance of ``workers`` CPUs on the loopback address, no dashboard, its
-    session files in ``temp_dir`` (default Ray's /tmp/ray). Tasks run with one OpenMP/MKL thread."""
+    session files in ``temp_dir`` (default Ray's /tmp/ray), started again (up to
+    :data:`LOCAL_START_ATTEMPTS` times) where its node timed out during startup. Tasks run with
+    one OpenMP/MKL thread."""
     if address is None:
         # Ray resolves 127.0.0.1 to the host's outward address unless it runs as a single-machine
         # instance (its Windows/macOS default): keep every Ray socket on loopback. Read when
@@ -164,10 +171,18 @@ def _start_ray(workers: int, address: str | None = None, temp_dir: str | None = 
         if address is not None:
             ray.init(address=address, runtime_env=runtime_env, logging_level="ERROR")
         else:
-            # address="local": a new instance of this process's own, never another sweep's cluster
-            # found through /tmp/ray (it would die with that sweep)
-            ray.init(address="local", include_dashboard=False, num_cpus=workers, _node_ip_address="127.0.0.1",
-                     _temp_dir=temp_dir, runtime_env=runtime_env, logging_level="ERROR")
+            for attempt in range(1, LOCAL_START_ATTEMPTS + 1):
+                try:
+                    # address="local": a new instance of this process's own, never another sweep's
+                    # cluster found through /tmp/ray (it would die with that sweep)
+                    ray.init(address="local", include_dashboard=False, num_cpus=workers,
+                             _node_ip_address="127.0.0.1", _temp_dir=temp_dir, runtime_env=runtime_env,
+                             logging_level="ERROR")
+                    break
+                except Exception as exc:  # Ray raises a bare Exception for this one
+                    if "timed out during startup" not in str(exc) or attempt == LOCAL_START_ATTEMPTS:
+                        raise
+                    ray.shutdown()  # what the failed start left running
     return ray
 
 
