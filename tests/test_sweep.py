@@ -154,6 +154,7 @@ def test_budget_in_steps_minutes_or_both(tmp_path):
     assert both == ["total_steps=80000000", "budget_minutes=90.0", "budget_clock=cpu"]
     assert budget_words({"steps_per_trial": 80_000_000}) == "80 M environment steps"
     assert budget_words({"minutes_per_trial": 30.0}).startswith("30 CPU-minutes")
-    assert "whichever comes first" in budget_words({"steps_per_trial": 80_000_000, "minutes_per_trial": 90.0})
+    assert budget_words({"steps_per_trial": 80_000_000, "minutes_per_trial": 90.0}) == \
+        "80 M environment steps (at most 90 CPU-minutes (the trial process's CPU time), whichever comes first)"
     assert budget_flags({"steps_per_trial": 80_000_000, "minutes_per_trial": 90.0}) == \
         "--budget-steps 80000000 --budget-minutes 90"

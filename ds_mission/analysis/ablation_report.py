@@ -226,15 +226,12 @@ def reference_rows(study: str, data: dict[str, Any]) -> dict[str, dict[str, Any]
 
 def budget_words(budget: dict[str, Any]) -> str:
     """A study's budget per trial in words: environment steps and/or CPU minutes."""
-    parts = []
-    if budget.get("steps_per_trial"):
-        parts.append(f"{budget['steps_per_trial'] / 1e6:g} M environment steps")
-    if budget.get("minutes_per_trial"):
-        cap = " at most" if parts else ""
-        parts.append(f"{cap}{budget['minutes_per_trial']:g} CPU-minutes (the trial process's CPU time)")
-        if len(parts) == 2:
-            return f"{parts[0]} ({parts[1].strip()}, whichever comes first)"
-    return parts[0] if parts else "-"
+    steps = f"{budget['steps_per_trial'] / 1e6:g} M environment steps" if budget.get("steps_per_trial") else ""
+    minutes = (f"{budget['minutes_per_trial']:g} CPU-minutes (the trial process's CPU time)"
+               if budget.get("minutes_per_trial") else "")
+    if steps and minutes:
+        return f"{steps} (at most {minutes}, whichever comes first)"
+    return steps or minutes or "-"
 
 
 def budget_flags(budget: dict[str, Any]) -> str:
