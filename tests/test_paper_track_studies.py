@@ -14,7 +14,7 @@ from ds_mission.analysis import sweep  # noqa: E402
 def test_every_step_is_a_sweep_command_the_sweep_accepts(tmp_path):
     for step, argv in paper_track_studies.PLAN.items():
         args = sweep.parse_args([*argv, "--out", str(tmp_path)])
-        study, configs, seeds_of = sweep.selected_study(args)  # overrides checked against the profile
+        study, configs, _ = sweep.selected_study(args)  # overrides checked against the profile
         assert configs, step
         if args.profile == "paper_track" and study != "algorithm":
             assert args.budget_steps == paper_track_studies.STEPS and not args.budget_minutes

@@ -10,8 +10,9 @@ overrides, ``seed=k``, one torch thread and ``device=cpu`` (``device=cuda`` with
 ``--gpus-per-trial G``: Ray reserves G GPUs, fractions allowed, for the task) into
 ``DIR/<study>/<config>/seed<k>``, for its budget: ``--budget-steps N`` environment steps
 (``total_steps=N``: the paper's protocol, the same learning on any machine) and/or
-``--budget-minutes M`` of CPU time (``budget_minutes=M budget_clock=cpu``: paused trials lose
-nothing, but the steps M minutes buy differ by machine and load, docs/training.md). With both,
+``--budget-minutes M`` of CPU time (``budget_minutes=M budget_clock=cpu``: time a trial waits
+for the CPU does not count, but the steps M minutes buy differ by machine and load,
+docs/training.md). With both,
 the run ends at whichever it reaches first. Then the trial evaluates itself by the paper's
 protocol: the mean Test SR of its fixed late snapshots (``snapshot_*.pt``, 80-100 % of the
 run), ``episodes`` missions each of the paper's test distribution (seeds 0 ..), and the run's
@@ -414,7 +415,9 @@ def main(argv: list[str] | None = None) -> int:
         return INTERRUPTED
     budget = {"minutes_per_trial": args.budget_minutes or None, "steps_per_trial": args.budget_steps or None,
               "clock": "steps" if args.budget_steps else "cpu", "profile": args.profile,
-              "algorithm": PROFILES[args.profile].algorithm, "trials_at_a_time": args.workers,
+              # the trials' own (a configuration may train with another profile: STUDY_PROFILES)
+              "algorithm": "/".join(sorted({PROFILES[t.profile].algorithm for t in trials})),
+              "trials_at_a_time": args.workers,
               "test_episodes_per_snapshot": args.episodes, "address": args.address,
               "gpus_per_trial": args.gpus_per_trial}
     path = write_ablations(args.out, study, results, budget)
