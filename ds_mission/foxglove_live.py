@@ -15,10 +15,12 @@ import ds_msgs_py  # noqa: F401  (loopback discovery before rclpy loads)
 
 import time
 from dataclasses import dataclass
+from functools import partial
 
 import foxglove
 from rosbags.typesys import Stores, get_typestore
 
+from ds_mission.exit_codes import fail
 from ds_msgs_py.node_tools import StackNode, declare_config, node_arguments, run_node, subscription
 from ds_msgs_py.topics import TOPICS
 
@@ -73,7 +75,7 @@ class LiveNode(StackNode):
 
 def main(args: list[str] | None = None) -> int:
     """``ds-foxglove-live [--port 8765] [--host 127.0.0.1]``"""
-    return run_node(LiveNode, node_arguments(args, LiveConfig))
+    return run_node(LiveNode, node_arguments(args, LiveConfig), partial(fail, "ds-foxglove-live"))
 
 
 if __name__ == "__main__":

@@ -30,15 +30,17 @@ import ds_msgs_py  # noqa: F401  (loopback discovery before rclpy loads)
 import json
 import math
 from dataclasses import dataclass
+from functools import partial
 from pathlib import Path
 from typing import Any
 
 from diagnostic_msgs.msg import DiagnosticStatus
 
+from ds_mission.exit_codes import fail
 from ds_mission.judge import MissionJudge, Verdict
 from ds_mission.viz import FlightDrawing, energy_vector, mission_markers
 from ds_msgs_py.ledger import Ledger
-from ds_msgs_py.node_tools import StackNode, declare_config, node_arguments, run_node, subscription
+from ds_msgs_py.node_tools import RefusedInput, StackNode, declare_config, node_arguments, run_node, subscription
 from ds_msgs_py.status import ABORTED, IN_FLIGHT, SIM_STATUS_KEYS, SIM_STATUS_NAME, unpack_status
 from ds_msgs_py.topics import (
     CORE_ROLES,
@@ -110,7 +112,7 @@ class MissionNode(StackNode):
         try:
             plan, env_config, self.judge = plan_mission(self.cfg)
         except ValueError as exc:
-            raise SystemExit(f"ds_mission: {exc}") from None
+            raise RefusedInput(exc) from None
         self.mission = Mission(self.cfg.episode, plan.seed, plan.options, env_config.to_dict(),
                                self.judge.target, self.judge.target_velocity)
         self.moving = self.judge.target_velocity != (0.0, 0.0)
@@ -121,7 +123,7 @@ class MissionNode(StackNode):
         try:
             self.drawing = FlightDrawing(self.cfg.path_every)
         except ValueError as exc:
-            raise SystemExit(f"ds_mission: {exc}") from None
+            raise RefusedInput(exc) from None
         self.verdict: Verdict | None = None
         b = self.judge.batch.episodes
         self.last = StateSample(self.judge.initial_state, float(b.bank[0]), float(b.lift_coefficient[0]), 0.0, 0)
@@ -211,7 +213,7 @@ class MissionNode(StackNode):
 
 def main(args: list[str] | None = None) -> int:
     """``ds-mission-node --seed 3 --options '{"psi_t_deg": 90}'`` (or ``--ros-args -p seed:=3 ...``)"""
-    return run_node(MissionNode, node_arguments(args, MissionConfig))
+    return run_node(MissionNode, node_arguments(args, MissionConfig), partial(fail, "ds-mission-node"))
 
 
 if __name__ == "__main__":

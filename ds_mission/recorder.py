@@ -19,13 +19,15 @@ import ds_msgs_py  # noqa: F401  (loopback discovery before rclpy loads)
 
 import time
 from dataclasses import dataclass
+from functools import partial
 from pathlib import Path
 
-
-from ds_mission.bag import DEFAULT_CHUNK_BYTES, BagWriter
 from diagnostic_msgs.msg import DiagnosticStatus
 
-from ds_msgs_py.node_tools import StackNode, declare_config, node_arguments, publisher, run_node, subscription
+from ds_mission.bag import DEFAULT_CHUNK_BYTES, BagWriter
+from ds_mission.exit_codes import fail
+from ds_msgs_py.node_tools import (RefusedInput, StackNode, declare_config, node_arguments, publisher, run_node,
+                                   subscription)
 from ds_msgs_py.status import RECORDER_STATUS_NAME, Status, pack_status
 from ds_msgs_py.topics import RECORDER, TOPICS
 
@@ -53,7 +55,7 @@ class RecorderNode(StackNode):
         names = self.cfg.topics or tuple(n for n, spec in TOPICS.items() if spec.publisher != RECORDER)
         unknown = [n for n in names if n not in TOPICS]
         if unknown:
-            raise SystemExit(f"ds_recorder: unknown topics {unknown}; known: {list(TOPICS)}")
+            raise RefusedInput(f"unknown topics {unknown}; known: {list(TOPICS)}")
         self.path = Path(self.cfg.out) if self.cfg.out else default_bag_path()
         try:
             self.writer: BagWriter | None = BagWriter(self.path, [TOPICS[n] for n in names], self.cfg.chunk_bytes)
@@ -92,7 +94,7 @@ class RecorderNode(StackNode):
 
 def main(args: list[str] | None = None) -> int:
     """``ds-recorder --out runs/bags/flight`` (or ``--ros-args -p out:=runs/bags/flight``)"""
-    return run_node(RecorderNode, node_arguments(args, RecorderConfig))
+    return run_node(RecorderNode, node_arguments(args, RecorderConfig), partial(fail, "ds-recorder"))
 
 
 if __name__ == "__main__":

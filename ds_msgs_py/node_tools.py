@@ -22,6 +22,8 @@ import typing
 from typing import Any, Callable, Iterable, Iterator, TypeVar
 
 import rclpy
+from rclpy._rclpy_pybind11 import RCLError
+from rclpy.exceptions import InvalidParameterTypeException
 from rclpy.executors import Executor, ExternalShutdownException, SingleThreadedExecutor
 from rclpy.experimental import EventsExecutor
 from rclpy.event_handler import PublisherEventCallbacks, SubscriptionEventCallbacks
@@ -31,25 +33,34 @@ from rclpy.publisher import Publisher
 from rclpy.signals import SignalHandlerOptions
 from rclpy.subscription import Subscription
 
-from ds_msgs_py.ros_env import DISCOVERY_RANGE, network_opt_in
+from ds_msgs_py.ros_env import DISCOVERY_RANGE, chosen_domain_id, network_opt_in
 from ds_msgs_py.topics import TOPICS
 
 C = TypeVar("C")
 
 
+class RefusedInput(ValueError):
+    """Input a node cannot start with (a parameter, a policy file): its constructor raises this
+    with the reason, and :func:`run_node` says it in one line and exits with the refusal code."""
+
+
 def declare_config(node: Node, cls: type[C]) -> C:
-    """Declare one parameter per field of the dataclass ``cls`` and build it from their values."""
+    """Declare one parameter per field of the dataclass ``cls`` and build it from their values;
+    :class:`RefusedInput` for a value of the wrong type (``--ros-args -p rtf:=fast``)."""
     hints = typing.get_type_hints(cls)
     values: dict[str, Any] = {}
     for f in dataclasses.fields(cls):
         default = f.default if f.default is not dataclasses.MISSING else f.default_factory()  # type: ignore[misc]
-        if hints[f.name] in (tuple[str, ...], list[str]):
-            param = node.declare_parameter(f.name, list(default) or [""]).value
-            values[f.name] = tuple(v for v in param if v)
-        elif hints[f.name] is float:
-            values[f.name] = float(node.declare_parameter(f.name, float(default)).value)
-        else:
-            values[f.name] = node.declare_parameter(f.name, default).value
+        try:
+            if hints[f.name] in (tuple[str, ...], list[str]):
+                param = node.declare_parameter(f.name, list(default) or [""]).value
+                values[f.name] = tuple(v for v in param if v)
+            elif hints[f.name] is float:
+                values[f.name] = float(node.declare_parameter(f.name, float(default)).value)
+            else:
+                values[f.name] = node.declare_parameter(f.name, default).value
+        except InvalidParameterTypeException as exc:
+            raise RefusedInput(f"parameter {f.name} must be of type {type(default).__name__}: {exc}") from None
     return cls(**values)
 
 
@@ -66,20 +77,20 @@ def config_overrides(config: Any) -> list[Parameter]:
     return [Parameter(f.name, value=_ros_value(getattr(config, f.name))) for f in dataclasses.fields(config)]
 
 
+def _parameter_text(value: Any) -> str:
+    """``value`` as rcl reads the ``TEXT`` of ``-p name:=TEXT`` (YAML)."""
+    if isinstance(value, bool):
+        return "true" if value else "false"
+    if isinstance(value, (list, str)):
+        return json.dumps(value)  # quoted: a YAML string even if it looks like a number or a mapping
+    return repr(value)
+
+
 def config_arguments(config: Any) -> list[str]:
     """``--ros-args -p name:=value ...`` command-line arguments for ``config``."""
     args = ["--ros-args"]
     for f in dataclasses.fields(config):
-        value = _ros_value(getattr(config, f.name))
-        if isinstance(value, bool):
-            text = "true" if value else "false"
-        elif isinstance(value, list):
-            text = json.dumps(value)
-        elif isinstance(value, str):
-            text = json.dumps(value)  # quoted: a YAML string even if it looks like a number
-        else:
-            text = repr(value)
-        args += ["-p", f"{f.name}:={text}"]
+        args += ["-p", f"{f.name}:={_parameter_text(_ros_value(getattr(config, f.name)))}"]
     return args
 
 
@@ -210,7 +221,10 @@ def ros_session(args: list[str] | None = None, domain_id: int | None = None) -> 
     main_thread = threading.current_thread() is threading.main_thread()
     previous = {sig: signal.signal(sig, _request_stop) for sig in STOP_SIGNALS} if main_thread else {}
     try:
-        rclpy.init(args=args, domain_id=domain_id, signal_handler_options=SignalHandlerOptions.NO)
+        try:
+            rclpy.init(args=args, domain_id=domain_id, signal_handler_options=SignalHandlerOptions.NO)
+        except RCLError as exc:  # rcl refuses the command line: a -p it cannot parse, a bad ROS_DOMAIN_ID
+            raise RefusedInput(f"rcl cannot start: {exc}") from None
         try:
             yield
         finally:
@@ -231,21 +245,40 @@ def spin_until(executor: Executor, done: Callable[[], bool], timeout_sec: float 
         pass
 
 
+def _flag_text(kind: Any, text: str) -> str:
+    """The ``-p`` text for ``--NAME TEXT`` of a config field of type ``kind``: a string stays a
+    string (``--options '{"psi_t_deg": 90}'`` is JSON text, not a YAML mapping; ``--policy 1.5``
+    a file name, not a number); a float field takes ``2`` as 2.0 (rcl would type it an integer);
+    a string list takes ``a,b`` (or YAML ``[a, b]``). Text that is not of the field's type passes
+    as it is, for :func:`declare_config` to refuse."""
+    if kind is str:
+        return _parameter_text(text)
+    if kind is float:
+        try:
+            return _parameter_text(float(text))
+        except ValueError:
+            return text
+    if kind in (tuple[str, ...], list[str]) and not text.lstrip().startswith("["):
+        return _parameter_text([item.strip() for item in text.split(",") if item.strip()])
+    return text
+
+
 def node_arguments(argv: list[str] | None, config_cls: type) -> list[str]:
     """A node's command line as rclpy takes it: ``--NAME VALUE`` (or ``--NAME=VALUE``) for a field
-    of the node's config becomes ``-p NAME:=VALUE`` in ``--ros-args``; the network opt-in flags
-    (``--discovery``, ``--peers``, already applied by ``ds_msgs_py``'s import) are dropped;
-    anything else passes as it is. ``argv`` None: ``sys.argv``."""
+    of the node's config becomes ``-p NAME:=VALUE`` in ``--ros-args`` (``VALUE`` typed as the field
+    is: :func:`_flag_text`); the network opt-in flags (``--discovery``, ``--peers``, already
+    applied by ``ds_msgs_py``'s import) are dropped; anything else passes as it is. ``argv`` None:
+    ``sys.argv``."""
     _, rest = network_opt_in(sys.argv if argv is None else list(argv))
-    names = {f.name for f in dataclasses.fields(config_cls)}
+    kinds = typing.get_type_hints(config_cls)
     params: list[str] = []
     out: list[str] = []
     items = iter(rest)
     for item in items:
         flag, equals, value = item.partition("=")
         name = flag[2:].replace("-", "_") if flag.startswith("--") else ""
-        if name in names:
-            params += ["-p", f"{name}:={value if equals else next(items, '')}"]
+        if name in kinds:
+            params += ["-p", f"{name}:={_flag_text(kinds[name], value if equals else next(items, ''))}"]
         else:
             out.append(item)
     if not params:
@@ -279,21 +312,34 @@ def tear_down(node: Node, executor: Executor | None = None) -> None:
     node.destroy_node()
 
 
-def run_node(make_node: Callable[[], Node], args: list[str] | None = None) -> int:
+def run_node(make_node: Callable[[], Node], args: list[str] | None, refuse: Callable[[object], int]) -> int:
     """Entry point body: init, build the node, spin it until it is done or asked to stop
     (SIGINT/SIGTERM, :func:`ros_session`), clean up: the ``finally`` clauses (the recorder's bag
     finalisation among them) run on either signal.
     The node may offer ``finished() -> bool`` (stop spinning) and ``close()`` (release files).
+    ``refuse(reason)`` says a refusal and returns its exit code (each node passes
+    ``ds_sim.command_line.fail`` with its command's name: one line on stderr, exit 2). It answers a
+    ``ROS_DOMAIN_ID`` outside 0..232 (before rclpy starts: rcl and Fast DDS would fail with a
+    traceback or a port error) and a :class:`RefusedInput` from ``rclpy.init`` (a ``-p`` rcl
+    cannot parse) or from the node's constructor (a parameter of the wrong type, a missing
+    policy file, ...).
     """
-    with ros_session(args=args):
-        node = make_node()
-        node.get_logger().info(f"{DISCOVERY_RANGE}={os.environ.get(DISCOVERY_RANGE)}, "
-                               f"ROS_DOMAIN_ID={os.environ.get('ROS_DOMAIN_ID', '0')}")
-        executor = make_executor()
-        executor.add_node(node)
-        freeze_startup_objects()
-        try:
-            spin_until(executor, getattr(node, "finished", lambda: False))
-        finally:
-            tear_down(node, executor)
+    try:
+        chosen_domain_id()
+    except ValueError as exc:
+        return refuse(exc)
+    try:
+        with ros_session(args=args):
+            node = make_node()
+            node.get_logger().info(f"{DISCOVERY_RANGE}={os.environ.get(DISCOVERY_RANGE)}, "
+                                   f"ROS_DOMAIN_ID={os.environ.get('ROS_DOMAIN_ID', '0')}")
+            executor = make_executor()
+            executor.add_node(node)
+            freeze_startup_objects()
+            try:
+                spin_until(executor, getattr(node, "finished", lambda: False))
+            finally:
+                tear_down(node, executor)
+    except RefusedInput as exc:  # rcl's refusal of the command line, or the node's of its input
+        return refuse(exc)
     return 0

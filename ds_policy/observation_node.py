@@ -19,12 +19,13 @@ from __future__ import annotations
 import ds_msgs_py  # noqa: F401  (loopback discovery before rclpy loads)
 
 from dataclasses import dataclass
+from functools import partial
 
 import numpy as np
 from diagnostic_msgs.msg import DiagnosticStatus
 
 from ds_msgs_py.ledger import Ledger
-from ds_msgs_py.node_tools import StackNode, declare_config, node_arguments, run_node, subscription
+from ds_msgs_py.node_tools import RefusedInput, StackNode, declare_config, node_arguments, run_node, subscription
 from ds_msgs_py.topics import (
     CORE_ROLES,
     OBSERVATION,
@@ -42,6 +43,7 @@ from ds_msgs_py.topics import (
 )
 from ds_policy.checkpoints import resolve_policy_file
 from ds_policy.policy_file import PolicyFileError, read_metadata, spec_from_metadata
+from ds_sim.command_line import fail
 from ds_sim.config import EnvConfig
 from ds_sim.observations import ObservationSpec, build_observation
 from ds_sim.scenario import noise_generator, target_position
@@ -91,7 +93,7 @@ class ObservationNode(StackNode):
             path = resolve_policy_file(self.cfg.policy)
             self.spec = spec_from_metadata(read_metadata(path))
         except PolicyFileError as exc:
-            raise SystemExit(f"ds_observation: {exc}") from None
+            raise RefusedInput(exc) from None
         self.get_logger().info(f"observation {self.spec.name} ({self.spec.size} inputs) from {path}")
         self.ledger = Ledger(self, OBSERVATION, on_input=self._check_final)
         self.pub = self.ledger.gated("/ds/observation", self.cfg.roles)
@@ -168,7 +170,8 @@ class ObservationNode(StackNode):
 
 def main(args: list[str] | None = None) -> int:
     """``ds-observation-node --policy PATH [--discovery subnet] [--peers HOST,...]`` (or ``--ros-args -p policy:=PATH``)"""
-    return run_node(ObservationNode, node_arguments(args, ObservationConfig))
+    return run_node(ObservationNode, node_arguments(args, ObservationConfig),
+                    partial(fail, "ds-observation-node"))
 
 
 if __name__ == "__main__":

@@ -21,6 +21,7 @@ import ds_msgs_py  # noqa: F401  (loopback discovery before rclpy loads)
 
 import time
 from dataclasses import dataclass
+from functools import partial
 from pathlib import Path
 
 import numpy as np
@@ -29,7 +30,7 @@ from diagnostic_msgs.msg import DiagnosticStatus
 from rcl_interfaces.msg import SetParametersResult
 
 from ds_msgs_py.ledger import Ledger
-from ds_msgs_py.node_tools import StackNode, declare_config, node_arguments, run_node
+from ds_msgs_py.node_tools import RefusedInput, StackNode, declare_config, node_arguments, run_node
 from ds_msgs_py.status import ANSWERED_ALL, LOADED, NONFINITE_OUTPUT, SWAP_REFUSED, SWAPPED
 from ds_msgs_py.topics import (
     CORE_ROLES,
@@ -43,6 +44,7 @@ from ds_msgs_py.topics import (
 from ds_policy.checkpoints import load_any
 from ds_policy.policy_file import LoadedPolicy, PolicyFileError, check_fits, spec_from_metadata
 from ds_sim.actions import ActionMap
+from ds_sim.command_line import fail
 
 @dataclass(frozen=True)
 class PolicyConfig:
@@ -73,7 +75,7 @@ class PolicyNode(StackNode):
         try:
             self.policy = warmed_up(load_any(self.cfg.policy))
         except PolicyFileError as exc:
-            raise SystemExit(f"ds_policy: {exc}") from None
+            raise RefusedInput(exc) from None
         self.spec = spec_from_metadata(self.policy.metadata)
         self.action_map = ActionMap.from_metadata(self.policy.metadata)
         self.swaps = 0
@@ -158,7 +160,7 @@ class PolicyNode(StackNode):
 def main(args: list[str] | None = None) -> int:
     """``ds-policy-node --policy PATH [--discovery subnet] [--peers HOST,...]`` (or ``--ros-args -p policy:=PATH``;
     set ``policy`` again to swap in flight: ``scripts/swap_policy.py``)."""
-    return run_node(PolicyNode, node_arguments(args, PolicyConfig))
+    return run_node(PolicyNode, node_arguments(args, PolicyConfig), partial(fail, "ds-policy-node"))
 
 
 if __name__ == "__main__":

@@ -30,12 +30,14 @@ import ds_msgs_py  # noqa: F401  (loopback discovery before rclpy loads)
 import math
 import time
 from dataclasses import dataclass
+from functools import partial
 
 import numpy as np
 from diagnostic_msgs.msg import DiagnosticStatus
 
 from ds_msgs_py.ledger import Ledger
-from ds_msgs_py.node_tools import StackNode, StartGate, declare_config, node_arguments, run_node, subscription
+from ds_msgs_py.node_tools import (RefusedInput, StackNode, StartGate, declare_config, node_arguments, run_node,
+                                   subscription)
 from ds_msgs_py.status import ABORTED, ENDED, FLYING, SIM_FINAL_PHASES, WAITING
 from ds_msgs_py.topics import (
     CORE_ROLES,
@@ -54,6 +56,7 @@ from ds_msgs_py.topics import (
 )
 from ds_sim.actions import ActionMap
 from ds_sim.batch import SoaringBatch
+from ds_sim.command_line import fail
 from ds_sim.config import EnvConfig
 
 LOCKSTEP, REALTIME = "lockstep", "realtime"
@@ -100,7 +103,7 @@ class SimulatorNode(StackNode):
         try:
             self.cfg.validate()
         except ValueError as exc:
-            raise SystemExit(f"ds_sim: {exc}") from None
+            raise RefusedInput(exc) from None
         self.ledger = Ledger(self, SIM)
         self.pubs = {name: self.ledger.publisher(name)
                      for name in ("/clock", "/ds/state", "/ds/state_vector", "/ds/wind", "/ds/wind_gradient")}
@@ -337,7 +340,7 @@ class SimulatorNode(StackNode):
 
 def main(args: list[str] | None = None) -> int:
     """``ds-sim-node [--mode realtime --rtf 2.0 ...] [--discovery subnet] [--peers HOST,...]`` (or ``--ros-args -p ...``)"""
-    return run_node(SimulatorNode, node_arguments(args, SimConfig))
+    return run_node(SimulatorNode, node_arguments(args, SimConfig), partial(fail, "ds-sim-node"))
 
 
 if __name__ == "__main__":

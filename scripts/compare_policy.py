@@ -29,7 +29,8 @@ from sensor_msgs.msg import JointState
 from ds_mission.bag import BagError, BagRecord, decode_intact, read_intact
 from ds_mission.exit_codes import INTERRUPTED, ArgumentParser, fail
 from ds_mission.replay import ObservationFeeder
-from ds_msgs_py.node_tools import config_overrides, make_executor, ros_session, spin_until, stop_requested
+from ds_msgs_py.node_tools import (RefusedInput, config_overrides, make_executor, ros_session, spin_until,
+                                   stop_requested)
 from ds_msgs_py.ros_env import chosen_domain_id
 from ds_msgs_py.topics import SIM, stamp_ns, unpack_mission
 from ds_policy.checkpoints import load_any
@@ -117,7 +118,7 @@ def main(argv: list[str] | None = None) -> int:
         try:
             # the feeder listens on /ds/action where the simulator would
             policy = PolicyNode(parameter_overrides=config_overrides(PolicyConfig(policy=args.policy, roles=(SIM,))))
-        except SystemExit as exc:
+        except RefusedInput as exc:
             return fail("compare_policy", exc)
         if tuple(obs_msgs[0].name) != policy.spec.features:
             return fail("compare_policy", f"the bag's observations are {list(obs_msgs[0].name)}, "

@@ -33,10 +33,12 @@ import swap_policy  # noqa: E402
 from ds_mission.analysis import evaluate  # noqa: E402
 from ds_mission.analysis import sweep  # noqa: E402
 from ds_mission.analysis.optimal_control import cli as optimal_control  # noqa: E402
+from ds_mission import mission_node, recorder  # noqa: E402
 from ds_mission.bag import BagWriter  # noqa: E402
 from ds_msgs_py.topics import TOPICS  # noqa: E402
-from ds_policy import train  # noqa: E402
+from ds_policy import observation_node, policy_node, train  # noqa: E402
 from ds_policy.policy_file import read_metadata  # noqa: E402
+from ds_sim import sim_node  # noqa: E402
 
 CANNOT_RUN, SUCCESS, FLIGHT_FAILED = 2, 0, 1
 
@@ -316,6 +318,22 @@ ROWS = [
     # scripts/ship_paper_policy.py: a sweep without finished E1 trials
     Row("ship_paper_policy no E1 trial", ship_paper_policy.main, lambda w: ["--sweep", str(w)], CANNOT_RUN,
         "no finished E1 trial"),
+    # the nodes started by hand (docs/ros-stack.md): refused before they publish anything
+    *[Row(f"{name} ROS_DOMAIN_ID={domain}", node.main, lambda w: [], CANNOT_RUN, f"{name}: ROS_DOMAIN_ID=",
+          env={"ROS_DOMAIN_ID": domain}) for name, node, domain in (
+        ("ds-sim-node", sim_node, "999"), ("ds-recorder", recorder, "abc"), ("ds-mission-node", mission_node, "-1"))],
+    Row("ds-sim-node --rtf fast", sim_node.main, lambda w: ["--rtf", "fast"], CANNOT_RUN,
+        "parameter rtf must be of type float"),
+    Row("ds-sim-node --rtf -1", sim_node.main, lambda w: ["--rtf", "-1"], CANNOT_RUN, "rtf must be > 0"),
+    Row("ds-sim-node -p that rcl cannot parse", sim_node.main, lambda w: ["--ros-args", "-p", "rtf:={a: 1}"],
+        CANNOT_RUN, "ds-sim-node: rcl cannot start"),
+    *[Row(f"{name} --policy missing", node.main, lambda w: ["--policy", str(w / "nope.pt")], CANNOT_RUN,
+          f"{name}: policy file") for name, node in (("ds-policy-node", policy_node),
+                                                    ("ds-observation-node", observation_node))],
+    Row("ds-mission-node --options not JSON", mission_node.main, lambda w: ["--options", "{psi_t_deg"], CANNOT_RUN,
+        "ds-mission-node: unreadable mission"),
+    Row("ds-recorder --topics unknown", recorder.main, lambda w: ["--topics", "/ds/nope", "--out", str(w / "bag")],
+        CANNOT_RUN, "ds-recorder: unknown topics ['/ds/nope']"),
 ]
 
 

@@ -228,6 +228,27 @@ def test_network_opt_in_and_friendly_node_arguments():
     with pytest.raises(SystemExit, match="--discovery must be"):
         network_opt_in(["--discovery", "everywhere"])
     assert node_arguments(["--policy", "f.pt", "--threads=2", "--peers", "h"], PolicyConfig) == [
-        "--ros-args", "-p", "policy:=f.pt", "-p", "threads:=2"]
+        "--ros-args", "-p", 'policy:="f.pt"', "-p", "threads:=2"]
     assert node_arguments(["--ros-args", "-p", "a:=1", "--policy", "g.pt"], PolicyConfig) == [
-        "--ros-args", "-p", "policy:=g.pt", "-p", "a:=1"]
+        "--ros-args", "-p", 'policy:="g.pt"', "-p", "a:=1"]
+
+
+@pytest.mark.parametrize("flags, parameters", [
+    (["--options", '{"psi_t_deg": 90}'], ['options:="{\\"psi_t_deg\\": 90}"']),  # JSON text, not a YAML mapping
+    (["--policy", "1.5"], ['policy:="1.5"']),  # a file name, not a number
+    (["--rtf", "2"], ["rtf:=2.0"]),  # rcl would type "2" an integer, the field is a float
+    (["--rtf", "fast"], ["rtf:=fast"]),  # not a float: passed on for declare_config to refuse
+    (["--topics", "/ds/state, /ds/action"], ['topics:=["/ds/state", "/ds/action"]']),
+    (["--topics", "[/ds/state]"], ["topics:=[/ds/state]"]),  # already YAML
+    (["--seed", "4"], ["seed:=4"]),
+])
+def test_node_flags_are_typed_as_their_fields(flags, parameters):
+    """``--NAME VALUE`` becomes ``-p`` text that rcl reads as the type of the config field, so the
+    flags of each node's docstring start that node (docs/ros-stack.md, "Nodes by hand")."""
+    from dataclasses import make_dataclass
+
+    from ds_msgs_py.node_tools import node_arguments
+
+    config = make_dataclass("Config", [("options", str), ("policy", str), ("rtf", float), ("seed", int),
+                                       ("topics", tuple[str, ...])])
+    assert node_arguments(flags, config) == ["--ros-args", *[a for p in parameters for a in ("-p", p)]]
