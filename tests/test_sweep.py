@@ -5,6 +5,7 @@ import json
 import pytest
 
 from ds_mission.analysis.sweep import load_study, main
+from ray_leftovers import assert_ray_gone, ray_folder_of
 
 pytestmark = pytest.mark.slow  # local Ray and training trials (the quick tier: -m "not slow")
 TINY = ["total_steps=4096", "eval_every_steps=100000000", "snapshot_fractions=(0.5,1.0)", "env.max_decisions=40"]
@@ -63,9 +64,9 @@ def test_studies_and_bad_study_files(tmp_path, capsys):
 
 
 def test_local_ray_stays_on_loopback():
-    from ds_mission.analysis.parallel import _start_ray
+    from ds_mission.analysis.ray_runtime import start_ray
 
-    ray = _start_ray(2)
+    ray = start_ray(2)
     assert ray.get_runtime_context().gcs_address.startswith("127.0.0.1:")
 
 
@@ -99,13 +100,11 @@ def test_gpu_trials_where_the_cluster_has_no_gpu_are_refused_before_any_trial(tm
 def test_sigterm_ends_the_sweep_and_its_local_ray(tmp_path):
     """SIGTERM while a trial trains: exit 130 with one line, and nothing of the sweep's Ray is
     left: no process, no session folder, no marker in --out."""
-    import glob
     import os
     import signal
     import subprocess
     import sys
     import time
-    from pathlib import Path
 
     study = tmp_path / "study.json"
     study.write_text(json.dumps([{"name": "E1", "overrides": ["env.max_decisions=40"]}]))
@@ -118,26 +117,15 @@ def test_sigterm_ends_the_sweep_and_its_local_ray(tmp_path):
         while not (out / "study" / "E1" / "seed1" / "log.csv").exists():  # the trial trains in a Ray worker
             assert proc.poll() is None and time.monotonic() < deadline, proc.communicate()
             time.sleep(0.5)
-        (session,) = glob.glob(f"/tmp/ds_ray_*/session_*_{proc.pid}")
-        ray_dir = str(Path(session).parent)
+        ray_dir = ray_folder_of(proc.pid)
         proc.send_signal(signal.SIGTERM)
         _, err = proc.communicate(timeout=120)
     finally:
         if proc.poll() is None:
             os.killpg(proc.pid, signal.SIGKILL)
     assert proc.returncode == 130 and len(err.strip().splitlines()) == 1 and "interrupted" in err, err
-    assert not Path(ray_dir).exists() and not list(out.glob(".sweep_*"))
-    deadline = time.monotonic() + 30
-    while (left := [p for p in Path("/proc").glob("[0-9]*") if ray_dir.encode() in _cmdline(p)]):
-        assert time.monotonic() < deadline, f"Ray processes of the sweep left: {left}"
-        time.sleep(0.5)
-
-
-def _cmdline(proc_dir) -> bytes:
-    try:
-        return (proc_dir / "cmdline").read_bytes()
-    except OSError:
-        return b""
+    assert not list(out.glob(".sweep_*"))
+    assert_ray_gone(ray_dir)
 
 
 def test_budget_in_steps_minutes_or_both(tmp_path):

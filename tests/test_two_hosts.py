@@ -100,7 +100,7 @@ def test_sweep_on_two_hosts_without_a_shared_folder(hosts, tmp_path):
     token.chmod(0o600)
     tag = hosts.netns["A"][2:8]
     ray_dirs = {h: Path(f"/tmp/dsr{tag}{h.lower()}") for h in "AB"}  # short: Ray's Unix socket paths
-    # without the single-machine switch that a local Ray of this test run set (parallel._start_ray):
+    # without the single-machine switch that a local Ray of this test run set (ray_runtime.start_ray):
     # with it, ray start refuses to form a cluster of several nodes
     inherited = {k: v for k, v in os.environ.items() if k != "RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER"}
     base_env = {**inherited, "RAY_AUTH_MODE": "token", "RAY_AUTH_TOKEN_PATH": str(token),

@@ -7,7 +7,8 @@ Several ``--policy`` files (e.g. checkpoints of one run) give the Test SR as mea
 other suites analyse the first. ``--episodes`` sets every suite's episode count (generalization
 cells get a tenth, psi_t-binned ones half; see ``EvaluationSettings.with_episodes``); without
 it the paper-sized defaults of :mod:`ds_mission.analysis.config` apply. ``--workers`` > 1 runs the
-cells on a local Ray instance (loopback, no dashboard).
+cells on a local Ray instance (loopback, no dashboard) held for the command. Ctrl-C or SIGTERM:
+one line, exit 130, no report (figures of finished suites stay), no Ray process or folder left.
 """
 
 from __future__ import annotations
@@ -22,10 +23,11 @@ from pathlib import Path
 
 from ds_mission.analysis.config import SUITES, EvaluationSettings
 from ds_mission.analysis.evaluation import resolve_policy
+from ds_mission.analysis.ray_runtime import command_workers
 from ds_mission.analysis.report import write_report
 from ds_mission.analysis.suites import SUITE_FUNCTIONS, SuiteRun
 from ds_policy.policy_file import PolicyFileError
-from ds_sim.command_line import ArgumentParser, check_output_dir, fail, non_negative_int, positive_int
+from ds_sim.command_line import INTERRUPTED, ArgumentParser, check_output_dir, fail, non_negative_int, positive_int
 
 PROG = "python -m ds_mission.evaluate"
 
@@ -83,12 +85,18 @@ def main(argv: list[str] | None = None) -> int:
     args.out.mkdir(parents=True, exist_ok=True)
     started = time.perf_counter()
     results = {}
-    for name in suites:
-        progress(f"== suite {name} ==")
-        t0 = time.perf_counter()
-        results[name] = SUITE_FUNCTIONS[name](run)
-        results[name]["wall_time_s"] = time.perf_counter() - t0
-        progress(f"== suite {name} done in {results[name]['wall_time_s']:.0f} s ==")
+    try:
+        with command_workers(args.workers):
+            for name in suites:
+                progress(f"== suite {name} ==")
+                t0 = time.perf_counter()
+                results[name] = SUITE_FUNCTIONS[name](run)
+                results[name]["wall_time_s"] = time.perf_counter() - t0
+                progress(f"== suite {name} done in {results[name]['wall_time_s']:.0f} s ==")
+    except KeyboardInterrupt:
+        done = f"suites {', '.join(results)} were done (their figures are in {args.out}), " if results else ""
+        print(f"{PROG}: interrupted; {done}no report was written", file=sys.stderr, flush=True)
+        return INTERRUPTED
     meta = policies[0].metadata or {}
     header = {
         "policy": " ".join(args.policy),

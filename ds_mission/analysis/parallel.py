@@ -8,9 +8,8 @@ a dict of per-flight or per-sample arrays where the chunk runs, so trajectories 
 chunk results are concatenated (an ``"episode"`` array is shifted to the cell's numbering).
 
 ``workers > 1`` starts Ray locally: ``ray.init(include_dashboard=False, num_cpus=workers)``
-on the loopback address, one CPU and one torch thread per task. :func:`ray_session` holds Ray
-for one command (the sweep): a local instance in a temporary folder of its own, shut down and
-removed when the command ends, however it ends.
+on the loopback address, one CPU and one torch thread per task (:mod:`ray_runtime`, which also
+holds Ray for one command and removes it however the command ends).
 
 Progress: a line per finished cell through ``progress``; when stderr is a terminal, also a tqdm
 bar over the chunks there (the lines print above it).
@@ -19,20 +18,16 @@ bar over the chunks there (the lines print above it).
 from __future__ import annotations
 
 import os
-import shutil
-import signal
 import sys
-import tempfile
-import threading
 import time
-from contextlib import contextmanager
 from dataclasses import dataclass, field
-from typing import Any, Callable, Iterator
+from typing import Any, Callable
 
 import numpy as np
 from tqdm import tqdm
 
 from ds_mission.analysis.evaluation import CONTROLLERS, Controller, PolicySpec, resolve_policy
+from ds_mission.analysis.ray_runtime import start_ray
 from ds_sim.rollout import Episodes, Evaluation, Progress, run_batch
 from ds_sim.config import EnvConfig
 from ds_sim.outcomes import OUTCOME_NAMES
@@ -133,7 +128,7 @@ def run_cells(
 
     with chunk_bar:
         if workers > 1 and isinstance(policy, (str, os.PathLike, Controller)):
-            ray = _start_ray(workers)
+            ray = start_ray(workers)
             remote = ray.remote(num_cpus=1)(run_chunk)
             shipped = policy if isinstance(policy, Controller) else CONTROLLERS.get(str(policy), str(policy))
             pending = {remote.remote(shipped, cells[c], lo, hi, 1): (c, lo) for c, lo, hi in chunks}
@@ -145,81 +140,3 @@ def run_cells(
             for c, lo, hi in chunks:
                 finish(c, lo, run_chunk(policy, cells[c], lo, hi, torch_threads))
     return results  # type: ignore[return-value]
-
-
-# Ray waits a fixed 30 s for a new local node's raylet to register; on a machine whose cores are
-# all busy (training beside a test run) that can pass: the start is tried again, this often.
-LOCAL_START_ATTEMPTS = 3
-
-
-def _start_ray(workers: int, address: str | None = None, temp_dir: str | None = None) -> Any:
-    """Ray, reused if running: with ``address``, the existing cluster there (joined as it is);
-    without, a local instance of ``workers`` CPUs on the loopback address, no dashboard, its
-    session files in ``temp_dir`` (default Ray's /tmp/ray), started again (up to
-    :data:`LOCAL_START_ATTEMPTS` times) where its node timed out during startup. Tasks run with
-    one OpenMP/MKL thread."""
-    if address is None:
-        # Ray resolves 127.0.0.1 to the host's outward address unless it runs as a single-machine
-        # instance (its Windows/macOS default): keep every Ray socket on loopback. Read when
-        # ray is imported, hence before the import.
-        os.environ.setdefault("RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER", "0")
-    import ray
-
-    if not ray.is_initialized():
-        os.environ.setdefault("RAY_USAGE_STATS_ENABLED", "0")
-        runtime_env = {"env_vars": {"OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}}
-        if address is not None:
-            ray.init(address=address, runtime_env=runtime_env, logging_level="ERROR")
-        else:
-            for attempt in range(1, LOCAL_START_ATTEMPTS + 1):
-                try:
-                    # address="local": a new instance of this process's own, never another sweep's
-                    # cluster found through /tmp/ray (it would die with that sweep)
-                    ray.init(address="local", include_dashboard=False, num_cpus=workers,
-                             _node_ip_address="127.0.0.1", _temp_dir=temp_dir, runtime_env=runtime_env,
-                             logging_level="ERROR")
-                    break
-                except Exception as exc:  # Ray raises a bare Exception for this one
-                    if "timed out during startup" not in str(exc) or attempt == LOCAL_START_ATTEMPTS:
-                        raise
-                    ray.shutdown()  # what the failed start left running
-    return ray
-
-
-def _interrupted(signum: int, frame: Any) -> None:
-    raise KeyboardInterrupt(f"signal {signum}")
-
-
-@contextmanager
-def ray_session(workers: int, address: str | None = None) -> Iterator[Any]:
-    """Ray for the ``with`` block. Already running in this process: reused and left running.
-    Otherwise started by :func:`_start_ray` (locally in a fresh ``/tmp/ds_ray_*`` folder: a short
-    path, as Ray's Unix sockets need) and, when the block ends by any exception, Ctrl-C or
-    SIGTERM (made a ``KeyboardInterrupt`` here), shut down: that ends every process of a local
-    instance, and its folder is removed; a cluster joined with ``address`` is only left. A
-    SIGKILL of this process ends a local instance's processes too (Ray ties them to their
-    parent) and leaves only the folder."""
-    running = sys.modules.get("ray")
-    if running is not None and running.is_initialized():
-        yield running
-        return
-    temp_dir = tempfile.mkdtemp(prefix="ds_ray_") if address is None else None
-    main_thread = threading.current_thread() is threading.main_thread()
-    previous = signal.getsignal(signal.SIGTERM)
-    try:
-        try:
-            ray = _start_ray(workers, address, temp_dir)
-        except Exception as exc:  # no cluster there, or it refused us (the token): one line for the command
-            if address is None:
-                raise
-            raise ConnectionError(f"cannot join the Ray cluster at {address}: {type(exc).__name__}: {exc}") from exc
-        if main_thread:  # after ray.init, which sets a SIGTERM handler of its own
-            signal.signal(signal.SIGTERM, _interrupted)
-        yield ray
-    finally:
-        if main_thread:
-            signal.signal(signal.SIGTERM, previous)
-        if "ray" in sys.modules:  # imported by _start_ray; shutdown is a no-op where ray.init failed early
-            sys.modules["ray"].shutdown()
-        if temp_dir is not None:
-            shutil.rmtree(temp_dir, ignore_errors=True)

@@ -62,7 +62,7 @@ import numpy as np
 import yaml
 from tqdm import tqdm
 
-from ds_mission.analysis.parallel import ray_session
+from ds_mission.analysis.ray_runtime import ray_session
 from ds_mission.analysis.trial_analysis import snapshot_success_rates
 from ds_policy.config import PROFILES, STUDIES, STUDY_PROFILES, apply_overrides
 from ds_policy.train import main as train_main

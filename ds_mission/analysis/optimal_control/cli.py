@@ -33,8 +33,9 @@ from typing import Any
 from ds_mission.analysis.optimal_control.config import SolverSettings, SweepSettings
 from ds_mission.analysis.optimal_control.cycles import WindCase, check_psi_t, solve_min_wind, solve_request
 from ds_mission.analysis.optimal_control.summary import write_summary
-from ds_sim.command_line import (FLIGHT_FAILED, SUCCESS, ArgumentParser, check_output_dir, check_output_file, fail,
-                                 int_at_least, positive_float, positive_int)
+from ds_mission.analysis.ray_runtime import command_workers
+from ds_sim.command_line import (FLIGHT_FAILED, INTERRUPTED, SUCCESS, ArgumentParser, check_output_dir,
+                                 check_output_file, fail, int_at_least, positive_float, positive_int)
 
 PROG = "python -m ds_mission.optimal_control"
 
@@ -120,7 +121,8 @@ def _validate_compare(args: argparse.Namespace) -> None:
 
 
 def main(argv: list[str] | None = None) -> None:
-    """Run the command line and exit with its status (0 done, 1 a failed solve, 2 bad input)."""
+    """Run the command line and exit with its status (0 done, 1 a failed solve, 2 bad input, 130
+    interrupted)."""
     sys.exit(run(argv))
 
 
@@ -131,6 +133,17 @@ def run(argv: list[str] | None = None) -> int:
         _validate(args)
     except ValueError as error:
         return fail(PROG, error)
+    try:
+        with command_workers(getattr(args, "workers", 1)):
+            return _work(args)
+    except KeyboardInterrupt:
+        print(f"{PROG} {args.command}: interrupted; what it had written is kept (the planner cache keeps every "
+              f"cell flown)", file=sys.stderr, flush=True)
+        return INTERRUPTED
+
+
+def _work(args: argparse.Namespace) -> int:
+    """The checked command's work; returns the exit status."""
     started = time.perf_counter()
     if args.command == "envelope":
         return _envelope(args, started)

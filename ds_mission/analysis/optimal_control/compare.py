@@ -22,9 +22,12 @@ each of its rows says where it was flown.
 from __future__ import annotations
 
 import multiprocessing
-from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
+import signal
+import threading
 from dataclasses import dataclass, field
 from typing import Any, Callable
+
+from tqdm import tqdm
 
 from ds_mission.analysis.config import GeneralizationSettings
 from ds_mission.analysis.evaluation import evaluation_config, resolve_policy
@@ -99,24 +102,37 @@ def verdict(planner: dict[str, Any], policy: dict[str, Any]) -> str:
     return "tie"
 
 
-def _fly_one(cell: Cell, batch_size: int) -> CellResult:
-    """The planner's flights of one cell, in this process."""
-    return run_cells(PLANNER, [cell], 1, batch_size)[0]
+def _fly_one(task: tuple[int, Cell, int]) -> tuple[int, CellResult]:
+    """The planner's flights of one cell (index, cell, batch size) in this process, with its index."""
+    index, cell, batch_size = task
+    return index, run_cells(PLANNER, [cell], 1, batch_size)[0]
+
+
+def _planner_worker() -> None:
+    """A planner worker ignores SIGINT (a terminal's Ctrl-C reaches the whole process group; only
+    the command answers it) and gives tqdm a thread lock: its default one is a named semaphore,
+    which a terminated worker leaves to the resource tracker ("leaked semaphore objects")."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    tqdm.set_lock(threading.RLock())
 
 
 def fly_planner(todo: list[Cell], workers: int, batch_size: int, done: Callable[[int, CellResult], None]) -> None:
     """Fly the planner on every cell of ``todo`` in that order (``workers`` processes, each cell
-    in one), calling ``done(index, result)`` as each cell finishes."""
+    in one), calling ``done(index, result)`` as each cell finishes. However this ends (an error,
+    Ctrl-C, SIGTERM made a ``KeyboardInterrupt``), the worker processes are terminated: a cell
+    left flying would go on for minutes of IPOPT solves (:func:`_planner_worker`)."""
+    tasks = [(i, cell, batch_size) for i, cell in enumerate(todo)]
     if workers <= 1:
-        for i, cell in enumerate(todo):
-            done(i, _fly_one(cell, batch_size))
+        for task in tasks:
+            done(*_fly_one(task))
         return
-    with ProcessPoolExecutor(workers, mp_context=multiprocessing.get_context("spawn")) as pool:
-        pending = {pool.submit(_fly_one, cell, batch_size): i for i, cell in enumerate(todo)}
-        while pending:
-            finished, _ = wait(pending, return_when=FIRST_COMPLETED)
-            for future in finished:
-                done(pending.pop(future), future.result())
+    pool = multiprocessing.get_context("spawn").Pool(workers, initializer=_planner_worker)
+    try:
+        for index, result in pool.imap_unordered(_fly_one, tasks):
+            done(index, result)
+    finally:
+        pool.terminate()
+        pool.join()  # its queues' semaphores are released here, not left to the resource tracker
 
 
 def planner_rows(flat: list[Cell], settings: ComparisonSettings, cache: PlannerCache, workers: int,

@@ -77,9 +77,9 @@ def run_tasks(fn: Callable[..., Any], tasks: list[tuple], workers: int, progress
         progress(f"[{name}] {finished}/{len(tasks)} chains done [{time.perf_counter() - started:.0f} s]")
 
     if workers > 1:
-        from ds_mission.analysis.parallel import _start_ray
+        from ds_mission.analysis.ray_runtime import start_ray
 
-        ray = _start_ray(workers)
+        ray = start_ray(workers)
         remote = ray.remote(num_cpus=1)(fn)
         pending = {remote.remote(*task): i for i, task in enumerate(tasks)}
         while pending:
