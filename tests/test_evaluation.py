@@ -20,7 +20,7 @@ from ds_mission.analysis.statistics import bin_index, binned_mean_2d, binned_rat
 from ds_policy import export_policy
 from ds_sim.config import make_config
 from ds_sim.observations import observation_spec
-from ray_leftovers import assert_ray_gone, ray_folder_of
+from interrupted_commands import assert_ray_gone, sigterm_when_working
 
 torch.set_num_threads(1)
 STEER = baseline_policy()
@@ -165,8 +165,6 @@ def test_ray_workers_give_the_same_results(tmp_path):
 def test_sigterm_ends_the_evaluation_and_its_local_ray(tmp_path):
     """SIGTERM while the cells fly on 2 Ray workers: exit 130 with one line, no report, and
     nothing of the command's Ray left (no process, no session folder)."""
-    import os
-    import signal
     import subprocess
     import sys
 
@@ -174,16 +172,12 @@ def test_sigterm_ends_the_evaluation_and_its_local_ray(tmp_path):
     proc = subprocess.Popen([sys.executable, "-m", "ds_mission.evaluate", "--policy", "default", "--suite", "test",
                              "--episodes", "100000", "--workers", "2", "--out", str(out)],
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True)
-    try:
+
+    def working() -> None:
         while "== suite test ==" not in (line := proc.stdout.readline()):  # printed once Ray is up
             assert line, proc.communicate()
-        ray_dir = ray_folder_of(proc.pid)
-        proc.send_signal(signal.SIGTERM)
-        _, err = proc.communicate(timeout=120)
-    finally:
-        if proc.poll() is None:
-            os.killpg(proc.pid, signal.SIGKILL)
-    assert proc.returncode == 130 and len(err.strip().splitlines()) == 1 and "interrupted" in err, err
+
+    ray_dir = sigterm_when_working(proc, working)
     assert not (out / "report.json").exists()
     assert_ray_gone(ray_dir)
 

@@ -5,7 +5,7 @@ import json
 import pytest
 
 from ds_mission.analysis.sweep import load_study, main
-from ray_leftovers import assert_ray_gone, ray_folder_of
+from interrupted_commands import assert_ray_gone, sigterm_when_working
 
 pytestmark = pytest.mark.slow  # local Ray and training trials (the quick tier: -m "not slow")
 TINY = ["total_steps=4096", "eval_every_steps=100000000", "snapshot_fractions=(0.5,1.0)", "env.max_decisions=40"]
@@ -100,8 +100,6 @@ def test_gpu_trials_where_the_cluster_has_no_gpu_are_refused_before_any_trial(tm
 def test_sigterm_ends_the_sweep_and_its_local_ray(tmp_path):
     """SIGTERM while a trial trains: exit 130 with one line, and nothing of the sweep's Ray is
     left: no process, no session folder, no marker in --out."""
-    import os
-    import signal
     import subprocess
     import sys
     import time
@@ -112,18 +110,14 @@ def test_sigterm_ends_the_sweep_and_its_local_ray(tmp_path):
     proc = subprocess.Popen([sys.executable, "-m", "ds_mission.sweep", "--study", str(study), "--seeds", "1",
                              "--profile", "tiny", "--budget-minutes", "5", "--workers", "1", "--out", str(out)],
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True)
-    try:
+
+    def working() -> None:
         deadline = time.monotonic() + 300
         while not (out / "study" / "E1" / "seed1" / "log.csv").exists():  # the trial trains in a Ray worker
             assert proc.poll() is None and time.monotonic() < deadline, proc.communicate()
             time.sleep(0.5)
-        ray_dir = ray_folder_of(proc.pid)
-        proc.send_signal(signal.SIGTERM)
-        _, err = proc.communicate(timeout=120)
-    finally:
-        if proc.poll() is None:
-            os.killpg(proc.pid, signal.SIGKILL)
-    assert proc.returncode == 130 and len(err.strip().splitlines()) == 1 and "interrupted" in err, err
+
+    ray_dir = sigterm_when_working(proc, working)
     assert not list(out.glob(".sweep_*"))
     assert_ray_gone(ray_dir)
 

@@ -1,16 +1,36 @@
-"""What a command's local Ray leaves behind: its session folder and the processes that name it."""
+"""Interrupting a command that computes on its own local Ray, and what it may leave behind."""
 
 from __future__ import annotations
 
 import glob
+import os
+import signal
+import subprocess
 import time
 from pathlib import Path
+from typing import Callable
 
 
 def ray_folder_of(pid: int) -> Path:
     """The ``/tmp/ds_ray_*`` folder of the local Ray started by process ``pid`` (ray_runtime.ray_session)."""
     (session,) = glob.glob(f"/tmp/ds_ray_*/session_*_{pid}")
     return Path(session).parent
+
+
+def sigterm_when_working(proc: subprocess.Popen, working: Callable[[], None]) -> Path:
+    """Once ``working()`` returns (the command works on its Ray), SIGTERM ``proc``; check that it
+    ends with exit code 130 and one line on stderr saying it was interrupted, and return its Ray
+    folder. A process still running at the end is killed with its group (``start_new_session``)."""
+    try:
+        working()
+        folder = ray_folder_of(proc.pid)
+        proc.send_signal(signal.SIGTERM)
+        _, err = proc.communicate(timeout=120)
+    finally:
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGKILL)
+    assert proc.returncode == 130 and len(err.strip().splitlines()) == 1 and "interrupted" in err, err
+    return folder
 
 
 def _cmdline(proc_dir: Path) -> bytes:
