@@ -12,6 +12,8 @@ with its own local Ray session), every PPO trial at :data:`STEPS` environment st
 3. ``obs``: the other six observation sets, 2 seeds each (E1's trials are reused).
 4. ``reward``: Rwd.1-Rwd.4 at xi_edot = 5, 2 seeds each.
 5. ``algorithm``: SAC (``paper_track_sac``), 2 seeds at 180 CPU-minutes each, both cores busy.
+6. ``E1_paper_steps``: E1 seeds 1 and 2 again at the paper's 2e8 steps, in ``OUT/paper_steps``
+   (a sweep's ``--out`` holds one budget): what a budget 2.5x larger gives the same seeds.
 
 A finished trial is never run again, so after any stop the same command continues where it
 stopped; ``--from STEP`` starts at a later step. The run stops at the first step whose sweep
@@ -31,6 +33,7 @@ from ds_sim.command_line import check_output_dir, positive_int
 
 TOOL = "python scripts/paper_track_studies.py"
 STEPS = 80_000_000  # environment steps per PPO trial (docs/training.md: why steps, why 80 M)
+PAPER_STEPS = 200_000_000  # the paper's training steps
 E1_SEEDS = 6
 PPO_BUDGET = ["--profile", "paper_track", "--budget-steps", str(STEPS)]
 PLAN: dict[str, list[str]] = {
@@ -39,7 +42,10 @@ PLAN: dict[str, list[str]] = {
     "obs": ["--study", "obs", "--seeds", "2", "--seeds-of", f"E1={E1_SEEDS}", *PPO_BUDGET],
     "reward": ["--study", "reward", "--seeds", "2", *PPO_BUDGET],
     "algorithm": ["--study", "algorithm", "--seeds", "2", "--profile", "paper_track", "--budget-minutes", "180"],
+    "E1_paper_steps": ["--study", "obs", "--only", "E1", "--seeds", "2", "--profile", "paper_track",
+                       "--budget-steps", str(PAPER_STEPS)],
 }
+SUBFOLDER = {"E1_paper_steps": "paper_steps"}  # steps whose budget differs from the studies': their own --out
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -55,7 +61,7 @@ def main(argv: list[str] | None = None) -> int:
         return fail(TOOL, exc)
     steps = list(PLAN)[list(PLAN).index(args.start):]
     for number, step in enumerate(steps, 1):
-        sweep_argv = [*PLAN[step], "--workers", str(args.workers), "--out", str(args.out)]
+        sweep_argv = [*PLAN[step], "--workers", str(args.workers), "--out", str(args.out / SUBFOLDER.get(step, ""))]
         print(f"[{number}/{len(steps)}] {step}: python -m ds_mission.sweep {' '.join(sweep_argv)}", flush=True)
         if args.dry_run:
             continue

@@ -16,7 +16,9 @@ def test_every_step_is_a_sweep_command_the_sweep_accepts(tmp_path):
         args = sweep.parse_args([*argv, "--out", str(tmp_path)])
         study, configs, _ = sweep.selected_study(args)  # overrides checked against the profile
         assert configs, step
-        if args.profile == "paper_track" and study != "algorithm":
+        if step in paper_track_studies.SUBFOLDER:  # another budget, in a folder of its own
+            assert args.budget_steps == paper_track_studies.PAPER_STEPS
+        elif args.profile == "paper_track" and study != "algorithm":
             assert args.budget_steps == paper_track_studies.STEPS and not args.budget_minutes
     assert list(paper_track_studies.PLAN)[0] == "E1"  # its Test SR decides whether the budget stands
 
@@ -25,5 +27,6 @@ def test_dry_run_prints_the_steps_from_the_one_asked_and_writes_nothing(tmp_path
     out = tmp_path / "paper"
     assert paper_track_studies.main(["--out", str(out), "--from", "reward", "--dry-run"]) == 0
     lines = capsys.readouterr().out.splitlines()
-    assert [line.split(":")[0] for line in lines] == ["[1/2] reward", "[2/2] algorithm"]
-    assert all(f"--out {out}" in line for line in lines) and not out.exists()
+    assert [line.split(":")[0] for line in lines] == ["[1/3] reward", "[2/3] algorithm", "[3/3] E1_paper_steps"]
+    assert [line.split("--out ")[1] for line in lines] == [str(out), str(out), str(out / "paper_steps")]
+    assert not out.exists()
