@@ -21,7 +21,7 @@ import foxglove
 from rosbags.typesys import Stores, get_typestore
 
 from ds_mission.exit_codes import fail
-from ds_msgs_py.node_tools import StackNode, declare_config, node_arguments, run_node, subscription
+from ds_msgs_py.node_tools import RefusedInput, StackNode, declare_config, node_arguments, run_node, subscription
 from ds_msgs_py.topics import TOPICS
 
 
@@ -53,7 +53,7 @@ class LiveNode(StackNode):
         try:
             self.server = foxglove.start_server(name="soaring-autopilot", host=self.cfg.host, port=self.cfg.port)
         except Exception as exc:  # the SDK raises its own error for a port in use
-            raise SystemExit(f"ds_foxglove: cannot serve on {self.cfg.host}:{self.cfg.port}: {exc}") from None
+            raise RefusedInput(f"cannot serve on {self.cfg.host}:{self.cfg.port}: {exc}") from None
         self.channels = channels()
         self.forwarded = 0
         for name in TOPICS:

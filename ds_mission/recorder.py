@@ -60,7 +60,7 @@ class RecorderNode(StackNode):
         try:
             self.writer: BagWriter | None = BagWriter(self.path, [TOPICS[n] for n in names], self.cfg.chunk_bytes)
         except Exception as exc:  # rosbags raises WriterError for an existing path, OSError for others
-            raise SystemExit(f"ds_recorder: cannot create the bag {self.path}: {exc}") from None
+            raise RefusedInput(f"cannot create the bag {self.path}: {exc}") from None
         for name in names:
             subscription(self, name, self._writer_for(name), raw=True)
         self.status_pub = publisher(self, "/ds/recorder_status")

@@ -33,7 +33,7 @@ import swap_policy  # noqa: E402
 from ds_mission.analysis import evaluate  # noqa: E402
 from ds_mission.analysis import sweep  # noqa: E402
 from ds_mission.analysis.optimal_control import cli as optimal_control  # noqa: E402
-from ds_mission import mission_node, recorder  # noqa: E402
+from ds_mission import foxglove_live, mission_node, recorder  # noqa: E402
 from ds_mission.bag import BagWriter  # noqa: E402
 from ds_msgs_py.topics import TOPICS  # noqa: E402
 from ds_policy import observation_node, policy_node, train  # noqa: E402
@@ -332,6 +332,10 @@ ROWS = [
                                                     ("ds-observation-node", observation_node))],
     Row("ds-mission-node --options not JSON", mission_node.main, lambda w: ["--options", "{psi_t_deg"], CANNOT_RUN,
         "ds-mission-node: unreadable mission"),
+    Row("ds-foxglove-live --port taken", foxglove_live.main, lambda w: ["--port", str(w.taken_port)], CANNOT_RUN,
+        "ds-foxglove-live: cannot serve on 127.0.0.1:"),
+    Row("ds-recorder --out read-only", recorder.main, lambda w: ["--out", str(w / "ro" / "bag")], CANNOT_RUN,
+        "ds-recorder: cannot create the bag", ro_folder),
     Row("ds-recorder --topics unknown", recorder.main, lambda w: ["--topics", "/ds/nope", "--out", str(w / "bag")],
         CANNOT_RUN, "ds-recorder: unknown topics ['/ds/nope']"),
 ]
