@@ -15,6 +15,7 @@ written.
 from __future__ import annotations
 
 import json
+import os
 import shutil
 import sys
 from pathlib import Path
@@ -61,11 +62,30 @@ def main(argv: list[str] | None = None) -> int:
           f"the median run is seed {chosen['seed']} ({chosen['test_sr']:.4f}): {chosen['policy_files'][-1]}", flush=True)
     shutil.copyfile(chosen["policy_files"][-1], target)
     shutil.rmtree(report, ignore_errors=True)
-    code = evaluate_main(["--policy", NAME, "--suite", "all", "--out", str(report), "--workers", str(args.workers)])
+    # paths as the commands are typed from here (the report and the card quote them)
+    shown_report, shown_card = os.path.relpath(report), os.path.relpath(POLICY_DIR / NAME)
+    code = evaluate_main(["--policy", NAME, "--suite", "all", "--out", shown_report, "--workers", str(args.workers)])
     if code != 0:
         return code
-    return card_main([str(target), "--report", str(report), "--robustness", str(report),
-                      "--out", str(POLICY_DIR / NAME)])
+    code = card_main([os.path.relpath(target), "--report", shown_report, "--robustness", shown_report,
+                      "--out", shown_card])
+    if code == 0:
+        add_selection(POLICY_DIR / NAME, chosen)
+    return code
+
+
+def add_selection(card: Path, chosen: dict[str, Any]) -> None:
+    """Say on the card (``card.md`` / ``card.json``) which E1 runs the policy was chosen from."""
+    seeds = ", ".join(f"{seed}: {100 * sr:.1f} %" for seed, sr in zip(chosen["of_seeds"], chosen["test_srs"]))
+    line = (f"The median of the finished E1 runs of the observation study by Test SR (seed: Test SR, 5 snapshots "
+            f"x 1000 missions): {seeds}. Chosen: seed {chosen['seed']}, its final snapshot "
+            f"(`python scripts/ship_paper_policy.py`).")
+    md = card.with_suffix(".md")
+    text = md.read_text().split("\n## Selection\n")[0].rstrip("\n")  # a card made again has one
+    md.write_text(f"{text}\n\n## Selection\n\n{line}\n")
+    data = json.loads(card.with_suffix(".json").read_text())
+    data["selection"] = {"seed": chosen["seed"], "of_seeds": chosen["of_seeds"], "test_srs": chosen["test_srs"]}
+    card.with_suffix(".json").write_text(json.dumps(data, indent=1) + "\n")
 
 
 if __name__ == "__main__":

@@ -132,6 +132,14 @@ def test_the_shipped_paper_policy_is_the_median_e1_run(tmp_path):
                                                      "policy_files": [str(run / "final.pt")]}))
     chosen = ship.median_run(tmp_path)  # 0.91, 0.93, 0.95, 0.97: the lower middle one
     assert chosen["seed"] == 4 and chosen["of_seeds"] == [2, 4, 1, 3]
+    card = tmp_path / "paper"  # the card names every candidate, once even when made again
+    card.with_suffix(".md").write_text("# Policy card: `paper.pt`\n")
+    card.with_suffix(".json").write_text("{}")
+    for _ in range(2):
+        ship.add_selection(card, chosen)
+    md = card.with_suffix(".md").read_text()
+    assert md.count("## Selection") == 1 and "2: 91.0 %, 4: 93.0 %, 1: 95.0 %, 3: 97.0 %. Chosen: seed 4" in md
+    assert json.loads(card.with_suffix(".json").read_text())["selection"]["of_seeds"] == [2, 4, 1, 3]
     (tmp_path / "obs" / "E1" / "seed4" / "final.pt").unlink()
     with pytest.raises(ValueError, match="seed 4's final snapshot is missing"):
         ship.median_run(tmp_path)
