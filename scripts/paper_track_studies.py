@@ -28,7 +28,7 @@ import sys
 from pathlib import Path
 
 from ds_mission.analysis.sweep import main as sweep_main
-from ds_mission.exit_codes import CANNOT_RUN, ArgumentParser, fail
+from ds_mission.exit_codes import CANNOT_RUN, INTERRUPTED, ArgumentParser, fail
 from ds_sim.command_line import check_output_dir, positive_int
 
 TOOL = "python scripts/paper_track_studies.py"
@@ -69,8 +69,9 @@ def main(argv: list[str] | None = None) -> int:
         if code == CANNOT_RUN:  # refused before any trial: the sweep's own line says why
             return code
         if code != 0:
-            print(f"{TOOL}: step {step} ended with exit code {code} (a failed trial); the same command "
-                  "runs it again", file=sys.stderr, flush=True)
+            why = "interrupted" if code == INTERRUPTED else "a failed trial"
+            print(f"{TOOL}: step {step} ended with exit code {code} ({why}); the same command continues it",
+                  file=sys.stderr, flush=True)
             return code
     return 0
 

@@ -12,9 +12,12 @@ from typing import Callable
 
 
 def ray_folder_of(pid: int) -> Path:
-    """The ``/tmp/ds_ray_*`` folder of the local Ray started by process ``pid`` (ray_runtime.ray_session)."""
-    (session,) = glob.glob(f"/tmp/ds_ray_*/session_*_{pid}")
-    return Path(session).parent
+    """The ``/tmp/ds_ray_*`` folder of the local Ray started by process ``pid`` (ray_runtime.ray_session):
+    the newest one whose session names that pid (a killed command of an earlier run that had the
+    same pid leaves its folder behind)."""
+    sessions = [Path(s) for s in glob.glob(f"/tmp/ds_ray_*/session_*_{pid}")]
+    assert sessions, f"no Ray session of process {pid}"
+    return max(sessions, key=lambda s: s.stat().st_ctime).parent
 
 
 def sigterm_when_working(proc: subprocess.Popen, working: Callable[[], None]) -> Path:
