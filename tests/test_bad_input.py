@@ -154,6 +154,19 @@ def damaged(kind: Callable[[Path], Path]) -> Callable[[Path], Path]:
     return lambda work: kind(write_bag(work))
 
 
+def solved_results(settings: dict[str, Any] | None = None) -> Callable[[Path], None]:
+    """``work/oc/results.json`` with empty solves made with ``settings`` (today's by default)."""
+    from ds_mission.analysis.optimal_control.config import SolverSettings
+
+    def setup(work: Path) -> None:
+        (work / "oc").mkdir()
+        solved = {"envelopes": [], "eta_epsilon": [], "min_wind": {"z0": 4.0, "curve": []},
+                  "solver_settings": settings or SolverSettings().to_dict()}
+        (work / "oc" / "results.json").write_text(json.dumps(solved))
+
+    return setup
+
+
 def a_stack_run(work: Path) -> None:
     (work / "stack" / "bag").mkdir(parents=True)
 
@@ -238,6 +251,16 @@ ROWS = [
     Row("optimal_control compare --policy missing", optimal_control.run,
         lambda w: ["compare", "--policy", str(w / "nosuch.pt"), "--no-planner-flights", "--out", str(w / "cmp")],
         CANNOT_RUN, "no policy file"),
+    Row("optimal_control results --reuse-solves without results.json", optimal_control.run,
+        lambda w: ["results", "--reuse-solves", "--out", str(w / "oc")], CANNOT_RUN, "no "),
+    Row("optimal_control results --reuse-solves of other solver settings", optimal_control.run,
+        lambda w: ["results", "--reuse-solves", "--out", str(w / "oc")], CANNOT_RUN, "other solver settings",
+        solved_results({"intervals": 12})),
+    Row("optimal_control results --policy missing", optimal_control.run,
+        lambda w: ["results", "--policy", str(w / "nosuch.pt"), "--out", str(w / "oc")], CANNOT_RUN, "no policy file"),
+    Row("optimal_control results --policy-report not JSON", optimal_control.run,
+        lambda w: ["results", "--policy-report", str(w / "file"), "--out", str(w / "oc")], CANNOT_RUN,
+        "not readable JSON", a_file),
     Row("optimal_control envelope --step 0", optimal_control.run,
         lambda w: ["envelope", "--w-ref", "10", "--step", "0", "--out", str(w / "env")], CANNOT_RUN, "> 0"),
     Row("optimal_control cycle that finds no cycle", optimal_control.run,

@@ -365,3 +365,36 @@ def test_summary_sets_a_stale_row_beside_the_same_cell_flown_today(tmp_path):
         "- test distribution: today's sources (bbb) 4/4, mean success time 30.000 s; "
         "stale entry (aaa) 3/4, mean success time 30.000 s"]
     assert _stale_checks(tmp_path, "newer") == []
+
+
+def test_reused_solves_keep_the_committed_cycles_and_fly_the_policy_side_again(tmp_path):
+    """``results --reuse-solves``: the committed solves (envelopes, minimum-wind curve,
+    eta-epsilon cycles) come back unchanged with the command that solved them; the policy's
+    side is flown and drawn again, and the summary names the policy and both commands."""
+    from pathlib import Path
+
+    from ds_mission.analysis.optimal_control.results import BoundarySettings, add_policy_side, reused_solves
+    from ds_mission.analysis.optimal_control.summary import write_summary
+
+    committed = json.loads((Path(__file__).parents[1] / "docs/results/optimal_control/results.json").read_text())
+    solved = reused_solves(committed)
+    assert solved["envelopes"] == committed["envelopes"] and solved["eta_epsilon"] == committed["eta_epsilon"]
+    assert solved["min_wind"]["curve"] == committed["min_wind"]["curve"]
+    assert solved["solves_command"].startswith("python -m ds_mission.optimal_control results")
+    report = {"policy": "default", "suites": {"generalization": {}}}
+    data = add_policy_side(solved, tmp_path, lambda message: None, "default", report,
+                           boundary_cells=BoundarySettings(w_refs=(8.0,), deltas=(0.8,), episodes=2))
+    assert data["policy_report_label"] == "fast.pt (default)"
+    assert data["min_wind"]["policy_boundary_map"]["policy"] == "fast.pt (default)"
+    assert len(data["min_wind"]["policy_boundary_map"]["success_rate"]) == 1
+    for figure in ("envelope.png", "min_wind.png", "min_wind_range.png", "eta_epsilon.png"):
+        assert (tmp_path / figure).stat().st_size > 0
+    (tmp_path / "results.json").write_text(json.dumps({**data, "command": "the reuse command",
+                                                       "policy_report": "report.json"}))
+    text = write_summary(tmp_path).read_text()
+    assert f"solved by `{solved['solves_command']}`" in text and "by `the reuse command`" in text
+    assert "RL policy fast.pt (default) mean ground speed" in text
+    with pytest.raises(ValueError, match="other solver settings"):
+        reused_solves({**committed, "solver_settings": {**committed["solver_settings"], "intervals": 12}})
+    with pytest.raises(ValueError, match="no envelopes"):
+        reused_solves({k: v for k, v in committed.items() if k != "envelopes"})

@@ -3,7 +3,7 @@
     cycle    --w-ref W --delta D --z0 Z --psi-t DEG [--psi-w DEG] --json OUT.json
     min-wind --delta D --z0 Z --json OUT.json
     envelope --w-ref W [W ...] [--delta D --z0 Z --step DEG --workers N --policy-report report.json] --out DIR
-    results  --out DIR [--workers N --policy P --policy-report report.json]
+    results  --out DIR [--workers N --policy P --policy-report report.json --reuse-solves]
     compare  --out DIR [--workers N --policy P [--policy P ...] --reuse-stale --no-planner-flights
              --test-episodes N --per-cell N --per-line N]
     min-wind-range --out DIR
@@ -14,7 +14,10 @@ and on stdout) and exit 0 when the solve succeeded, 1 when it failed. Bad input 
 must be finite and > 0, fewer than 4 ``--intervals``, an output that cannot be written) exits 2
 with a one-line message before any solve (ds_mission/exit_codes.py's table). ``envelope`` writes
 ``envelope.json`` and ``envelope.png`` (with the policy's envelope overlaid when
-``--policy-report`` names an evaluation report). ``compare`` reads and extends
+``--policy-report`` names an evaluation report). ``results --reuse-solves`` keeps the solves of
+``DIR/results.json`` (refused where they are missing or were made with other solver settings) and
+redoes the policy's side only: the boundary map flown, the report's envelope and eta-epsilon, the
+figures and ``summary.md``. ``compare`` reads and extends
 ``DIR/planner_cache.json`` (``planner_cache.py``) and writes ``comparison.json``,
 ``comparison.png`` and ``summary.md``; ``min-wind-range`` draws ``min_wind_range.png`` from
 ``DIR/results.json`` and rewrites ``summary.md``.
@@ -68,6 +71,8 @@ def _parser() -> argparse.ArgumentParser:
     res.add_argument("--policy", default="default", help="the RL policy flown for the boundary map")
     res.add_argument("--policy-report", type=Path, default=Path("docs/results/report.json"),
                      help="the policy's evaluation report (envelope, eta-epsilon)")
+    res.add_argument("--reuse-solves", action="store_true",
+                     help="keep the solves of OUT/results.json and redo the policy's side only (minutes, not hours)")
     rng = sub.add_parser("min-wind-range", help="Fig. 1E: the minimum wind over delta beside the study's range, "
                                                 "from OUT/results.json (no solve)")
     rng.add_argument("--out", type=Path, required=True, help="the folder of results.json")
@@ -97,6 +102,8 @@ def _validate(args: argparse.Namespace) -> None:
         _validate_compare(args)
     if args.command == "min-wind-range" and not (args.out / "results.json").is_file():
         raise ValueError(f"no {args.out / 'results.json'}: run `results --out {args.out}` first")
+    if args.command == "results":
+        _validate_results(args)
     if args.command in ("results", "compare", "min-wind-range"):
         return
     winds = getattr(args, "w_ref", 0.0)
@@ -104,6 +111,33 @@ def _validate(args: argparse.Namespace) -> None:
         WindCase(w, args.delta, args.z0, getattr(args, "psi_w", 90.0)).validate()
     if args.command == "cycle":
         check_psi_t(args.psi_t)
+
+
+def _validate_results(args: argparse.Namespace) -> None:
+    """``--policy`` names a policy file; ``--policy-report``, when it exists, is an evaluation
+    report; with ``--reuse-solves``, ``OUT/results.json`` holds today's solves."""
+    from ds_mission.analysis.optimal_control.results import reused_solves
+    from ds_policy.policy_file import resolve_policy_path
+
+    if not resolve_policy_path(args.policy).is_file():
+        raise ValueError(f"--policy {args.policy}: no policy file {resolve_policy_path(args.policy)}")
+    if args.policy_report.exists():
+        _read_json(args.policy_report, "--policy-report")
+    if args.reuse_solves:
+        previous = args.out / "results.json"
+        if not previous.is_file():
+            raise ValueError(f"--reuse-solves: no {previous}: run `results --out {args.out}` first")
+        args.previous = reused_solves(_read_json(previous, "--reuse-solves"))
+
+
+def _read_json(path: Path, what: str) -> dict[str, Any]:
+    try:
+        data = json.loads(path.read_text())
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as error:
+        raise ValueError(f"{what}: {path} is not readable JSON ({error})") from error
+    if not isinstance(data, dict):
+        raise ValueError(f"{what}: {path} is not a JSON object")
+    return data
 
 
 def _validate_compare(args: argparse.Namespace) -> None:
@@ -188,11 +222,14 @@ def _envelope(args: argparse.Namespace, started: float) -> int:
 
 
 def _results(args: argparse.Namespace, started: float) -> int:
-    from ds_mission.analysis.optimal_control.results import solve_all
+    from ds_mission.analysis.optimal_control.results import add_policy_side, solve_all
 
     report = json.loads(args.policy_report.read_text()) if args.policy_report.exists() else None
     args.out.mkdir(parents=True, exist_ok=True)
-    data = solve_all(args.out, args.workers, _printer(started), args.policy, report)
+    if args.reuse_solves:
+        data = add_policy_side(args.previous, args.out, _printer(started), args.policy, report)
+    else:
+        data = solve_all(args.out, args.workers, _printer(started), args.policy, report)
     data["command"] = _command()
     data["policy_report"] = str(args.policy_report)
     write_json(args.out / "results.json", data)

@@ -11,6 +11,7 @@ boundary, from flying the policy at low winds (``boundary_map``).
 
 from __future__ import annotations
 
+import json
 import math
 from dataclasses import dataclass
 from pathlib import Path
@@ -117,30 +118,63 @@ def boundary_map(policy: str, b: BoundarySettings, progress: Progress) -> dict[s
             "success_rate": rate.tolist()}
 
 
+OPTIMAL_PARTS = ("envelopes", "eta_epsilon", "solver_settings")  # results.json's solver side (with min_wind's curve)
+
+
 def solve_all(out: Path, workers: int, progress: Progress, policy: str, policy_report: dict[str, Any] | None,
               sweep: SweepSettings = SweepSettings(), settings: SolverSettings = SolverSettings(),
               config: EnvConfig = EnvConfig()) -> dict[str, Any]:
     """Every optimal-control result; figures into ``out``; returns the JSON-ready numbers."""
-    from ds_mission.analysis.optimal_control import figures
-
     sweep = SweepSettings(**{**sweep.__dict__, "workers": workers})
-    generalization = (policy_report or {}).get("suites", {}).get("generalization", {})
     env = [e.to_json() for e in envelopes(sweep, settings, config, progress)]
-    figures.envelope_polar(env, generalization.get("envelope"), out / "envelope.png")
     curve = [m.to_json() for m in min_wind_curve(sweep, settings, config, progress)]
     for row in curve:
         row["cycle"] = {k: row["cycle"][k] for k in ("status", "w_ref", "period_s", "turns", "solver")}
-    boundary = boundary_map(policy, BoundarySettings(), progress)
+    rows = trade_off(TradeOffSettings(), settings, config, workers, progress)
+    solved = {"envelopes": env, "min_wind": {"z0": sweep.min_wind_z0, "curve": curve}, "eta_epsilon": rows,
+              "solver_settings": settings.to_dict()}
+    return add_policy_side(solved, out, progress, policy, policy_report, config)
+
+
+def reused_solves(previous: dict[str, Any], settings: SolverSettings = SolverSettings()) -> dict[str, Any]:
+    """The solver side of an earlier ``results.json`` (envelopes, the minimum-wind curve, the
+    eta-epsilon cycles, and ``solves_command``, the command that solved them), for
+    ``results --reuse-solves``; raises ``ValueError`` where it is missing
+    or was solved with other solver settings than today's."""
+    missing = [k for k in OPTIMAL_PARTS if k not in previous]
+    missing += [] if "curve" in previous.get("min_wind", {}) else ["min_wind"]
+    if missing:
+        raise ValueError(f"results.json has no {', '.join(missing)}: run `results` without --reuse-solves")
+    if previous["solver_settings"] != json.loads(json.dumps(settings.to_dict())):  # tuples as JSON lists
+        raise ValueError("results.json was solved with other solver settings than today's "
+                         f"({previous['solver_settings']} against {settings.to_dict()}): run `results` without --reuse-solves")
+    return {**{k: previous[k] for k in OPTIMAL_PARTS}, "min_wind": {k: previous["min_wind"][k] for k in ("z0", "curve")},
+            "solves_command": previous.get("solves_command", previous.get("command"))}
+
+
+def add_policy_side(solved: dict[str, Any], out: Path, progress: Progress, policy: str,
+                    policy_report: dict[str, Any] | None, config: EnvConfig = EnvConfig(),
+                    boundary_cells: BoundarySettings = BoundarySettings()) -> dict[str, Any]:
+    """``solved`` (the solver side) with the RL policy's side added: ``policy`` flown along the
+    minimum-wind boundary (``boundary_map`` on ``boundary_cells``), the envelope and eta-epsilon of ``policy_report``
+    (named by ``policy_report_label``); every figure drawn into ``out``."""
+    from ds_mission.analysis.optimal_control import figures
+    from ds_mission.analysis.optimal_control.compare import policy_label
+
+    generalization = (policy_report or {}).get("suites", {}).get("generalization", {})
+    figures.envelope_polar(solved["envelopes"], generalization.get("envelope"), out / "envelope.png")
+    boundary = boundary_map(policy, boundary_cells, progress)
     theory = thin_shear_min_wind(config.glider)
     low = config.scenario.w_ref_range[0]
-    figures.min_wind_curve(curve, theory, low, out / "min_wind.png", boundary)
-    min_wind = {"z0": sweep.min_wind_z0, "curve": curve, "thin_shear_theory": theory, "training_range_low": low,
+    figures.min_wind_curve(solved["min_wind"]["curve"], theory, low, out / "min_wind.png", boundary)
+    min_wind = {**solved["min_wind"], "thin_shear_theory": theory, "training_range_low": low,
                 "policy_boundary_map": boundary}
     min_wind_range_figure(min_wind, out, config)
-    rows = trade_off(TradeOffSettings(), settings, config, workers, progress)
-    figures.eta_epsilon([r for r in rows if r["status"] == "optimal"], generalization.get("eta_epsilon"),
-                        out / "eta_epsilon.png")
+    figures.eta_epsilon([r for r in solved["eta_epsilon"] if r["status"] == "optimal"],
+                        generalization.get("eta_epsilon"), out / "eta_epsilon.png")
     rl_eta = {k: v for k, v in generalization.get("eta_epsilon", {}).items() if k.endswith(("mean", "correlation"))}
-    return {"envelopes": env, "policy_envelope": generalization.get("envelope", {}).get("w_ref"),
-            "policy_eta_epsilon": rl_eta, "min_wind": min_wind,
-            "eta_epsilon": rows, "solver_settings": settings.to_dict()}
+    label = policy_label(policy_report["policy"]) if policy_report and "policy" in policy_report else None
+    return {"envelopes": solved["envelopes"], "policy_envelope": generalization.get("envelope", {}).get("w_ref"),
+            "policy_eta_epsilon": rl_eta, "policy_report_label": label, "min_wind": min_wind,
+            "eta_epsilon": solved["eta_epsilon"], "solver_settings": solved["solver_settings"],
+            **({"solves_command": solved["solves_command"]} if solved.get("solves_command") else {})}

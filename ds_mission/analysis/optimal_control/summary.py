@@ -39,11 +39,18 @@ def _pct(summary: dict[str, Any]) -> str:
             f"(n = {summary['trials']})")
 
 
+def _report_policy(data: dict[str, Any]) -> str:
+    """The RL policy of the evaluation report that the envelope and eta-epsilon rows quote."""
+    label = data.get("policy_report_label")
+    return f"RL policy {label}" if label else "RL policy"
+
+
 def _envelope(data: dict[str, Any]) -> list[str]:
     out = ["## Ground-speed envelope (Fig. 5 A against C)", "", f"Paper: {PAPER['envelope']}.", "",
            "![envelope](envelope.png)", "",
            "| w_ref (m/s) | optimal travel speed: psi_t = 0 / 90 / 180 deg (m/s) | fastest (psi_t) | "
-           "RL policy mean ground speed (m/s) | points optimal | failed psi_t (deg) |", "|---|---|---|---|---|---|"]
+           f"{_report_policy(data)} mean ground speed (m/s) | points optimal | failed psi_t (deg) |",
+           "|---|---|---|---|---|---|"]
     policy = data.get("policy_envelope") or {}
     for env in data["envelopes"]:
         ok = {p["psi_t_deg"]: p["travel_speed"] for p in env["points"] if p["status"] == "optimal"}
@@ -111,7 +118,7 @@ def _eta_epsilon(data: dict[str, Any]) -> list[str]:
                    f"{eps.min():.2f}-{eps.max():.2f}, correlation(eta, epsilon) = {corr:+.2f}")
     rl = data.get("policy_eta_epsilon")
     if rl:
-        out.append(f"- RL policy windows (docs/results/report.json): eta mean {_f(rl.get('eta_mean'), 2)}, epsilon "
+        out.append(f"- {_report_policy(data)} windows ({data.get('policy_report', 'docs/results/report.json')}): eta mean {_f(rl.get('eta_mean'), 2)}, epsilon "
                    f"mean {_f(rl.get('epsilon_mean'), 2)}, correlation {_f(rl.get('correlation'), 2)}")
     return out + ["- definitions: docs/evaluation.md, \"Optimal cycles: travel and energy efficiency\"", ""]
 
@@ -207,7 +214,11 @@ def write_summary(folder: Path) -> Path:
     results, comparison = folder / "results.json", folder / "comparison.json"
     if results.exists():
         data = json.loads(results.read_text())
-        lines += [f"Envelopes, minimum wind, eta-epsilon: `{data['command']}`", ""]
+        if data.get("solves_command"):
+            lines += [f"Envelopes, minimum wind, eta-epsilon solved by `{data['solves_command']}`; the RL policy's side "
+                      f"(its boundary map, envelope and eta-epsilon) by `{data['command']}`", ""]
+        else:
+            lines += [f"Envelopes, minimum wind, eta-epsilon: `{data['command']}`", ""]
         lines += _envelope(data) + _min_wind(data) + _eta_epsilon(data)
     if comparison.exists():
         cmp = json.loads(comparison.read_text())
