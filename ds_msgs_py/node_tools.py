@@ -33,7 +33,7 @@ from rclpy.publisher import Publisher
 from rclpy.signals import SignalHandlerOptions
 from rclpy.subscription import Subscription
 
-from ds_msgs_py.ros_env import DISCOVERY_RANGE, chosen_domain_id, network_opt_in
+from ds_msgs_py.ros_env import DISCOVERY_RANGE, checked_network_opt_in, chosen_domain_id
 from ds_msgs_py.topics import TOPICS
 
 C = TypeVar("C")
@@ -269,7 +269,7 @@ def node_arguments(argv: list[str] | None, config_cls: type) -> list[str]:
     is: :func:`_flag_text`); the network opt-in flags (``--discovery``, ``--peers``, already
     applied by ``ds_msgs_py``'s import) are dropped; anything else passes as it is. ``argv`` None:
     ``sys.argv``."""
-    _, rest = network_opt_in(sys.argv if argv is None else list(argv))
+    _, rest = checked_network_opt_in(sys.argv if argv is None else list(argv))
     kinds = typing.get_type_hints(config_cls)
     params: list[str] = []
     out: list[str] = []

@@ -18,6 +18,7 @@ import warnings
 DISCOVERY_RANGE = "ROS_AUTOMATIC_DISCOVERY_RANGE"
 DOMAIN_ID = "ROS_DOMAIN_ID"
 MAX_DOMAIN_ID = 232  # the largest domain whose RTPS ports fit in 16 bits
+REFUSED = 2  # exit status of refused input: the project's CANNOT_RUN (ds_sim/command_line.py), which this layer cannot import
 
 
 def domain_in_use(domain: int) -> bool:
@@ -65,7 +66,8 @@ DISCOVERY_CHOICES = {"localhost": "LOCALHOST", "subnet": "SUBNET", "system_defau
 def network_opt_in(argv: list[str]) -> tuple[dict[str, str], list[str]]:
     """The environment that ``--discovery RANGE`` and ``--peers HOST[,HOST]`` in ``argv`` ask for
     (``ROS_AUTOMATIC_DISCOVERY_RANGE``, ``ROS_STATIC_PEERS``), and ``argv`` without them. The
-    explicit opt-in to leave loopback (hardware in the loop across computers)."""
+    explicit opt-in to leave loopback (hardware in the loop across computers). Raises
+    ``ValueError`` for a range it does not know or ``--peers`` without a host."""
     wanted: dict[str, str] = {}
     rest: list[str] = []
     items = iter(argv)
@@ -77,22 +79,33 @@ def network_opt_in(argv: list[str]) -> tuple[dict[str, str], list[str]]:
         value = value or next(items, "")
         if flag == "--discovery":
             if value not in DISCOVERY_CHOICES:
-                raise SystemExit(f"--discovery must be one of {sorted(DISCOVERY_CHOICES)}, got {value!r}")
+                raise ValueError(f"--discovery must be one of {sorted(DISCOVERY_CHOICES)}, got {value!r}")
             wanted[DISCOVERY_RANGE] = DISCOVERY_CHOICES[value]
         else:
             peers = [p.strip() for p in value.split(",") if p.strip()]
             if not peers:
-                raise SystemExit("--peers needs HOST[,HOST...]")
+                raise ValueError("--peers needs HOST[,HOST...]")
             wanted[STATIC_PEERS] = ";".join(peers)
     return wanted, rest
+
+
+def checked_network_opt_in(argv: list[str]) -> tuple[dict[str, str], list[str]]:
+    """:func:`network_opt_in`, or the end of the process where its flags are bad: one line naming
+    the program on stderr, exit status 2 (``REFUSED``), before anything starts."""
+    try:
+        return network_opt_in(argv)
+    except ValueError as error:
+        print(f"{os.path.basename(sys.argv[0]) or 'python'}: {error}", file=sys.stderr, flush=True)
+        raise SystemExit(REFUSED) from None
 
 
 def configure_ros_environment(argv: list[str] | None = None) -> None:
     """Set the discovery range (loopback unless the user set ``ROS_AUTOMATIC_DISCOVERY_RANGE``
     or the command line opts in with ``--discovery``/``--peers``, see :func:`network_opt_in`)
     and the ament prefix the pip wheels leave unset. Runs when ``ds_msgs_py`` is imported, which
-    every entry point does before rclpy loads."""
-    wanted, _ = network_opt_in(sys.argv[1:] if argv is None else argv)
+    every entry point does before rclpy loads. A bad ``--discovery`` or ``--peers`` ends the
+    process there with one line naming the program and exit status 2, before anything starts."""
+    wanted, _ = checked_network_opt_in(sys.argv[1:] if argv is None else argv)
     os.environ.update(wanted)
     os.environ.setdefault(DISCOVERY_RANGE, "LOCALHOST")
     os.environ.setdefault("AMENT_PREFIX_PATH", sys.prefix)

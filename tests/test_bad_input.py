@@ -347,6 +347,9 @@ ROWS = [
         ("ds-sim-node", sim_node, "999"), ("ds-recorder", recorder, "abc"), ("ds-mission-node", mission_node, "-1"))],
     Row("ds-sim-node --rtf fast", sim_node.main, lambda w: ["--rtf", "fast"], CANNOT_RUN,
         "parameter rtf must be of type float"),
+    *[Row(f"ds-sim-node {flag} {value!r}", sim_node.main, lambda w, f=flag, v=value: [f, v], CANNOT_RUN, said)
+      for flag, value, said in (("--discovery", "everywhere", "--discovery must be one of"),
+                                ("--peers", ",", "--peers needs HOST"))],
     Row("ds-sim-node --rtf -1", sim_node.main, lambda w: ["--rtf", "-1"], CANNOT_RUN, "rtf must be > 0"),
     Row("ds-sim-node -p that rcl cannot parse", sim_node.main, lambda w: ["--ros-args", "-p", "rtf:={a: 1}"],
         CANNOT_RUN, "ds-sim-node: rcl cannot start"),

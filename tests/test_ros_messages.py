@@ -225,8 +225,17 @@ def test_network_opt_in_and_friendly_node_arguments():
                            capture_output=True, text=True, env={**env, "ROS_AUTOMATIC_DISCOVERY_RANGE": "OFF"}, timeout=60)
     assert plain.stdout.strip() == "OFF"  # the user's own setting is respected
     assert network_opt_in(["--discovery=localhost", "a"]) == ({"ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST"}, ["a"])
-    with pytest.raises(SystemExit, match="--discovery must be"):
+    with pytest.raises(ValueError, match="--discovery must be"):
         network_opt_in(["--discovery", "everywhere"])
+    from ds_msgs_py.ros_env import REFUSED
+    from ds_sim.command_line import CANNOT_RUN
+
+    assert REFUSED == CANNOT_RUN
+    for bad in (["--discovery", "everywhere"], ["--peers", ","]):  # refused at import, one line, exit 2
+        refused = subprocess.run([sys.executable, "-c", "import ds_msgs_py", *bad], capture_output=True, text=True,
+                                 env=env, timeout=60)
+        assert refused.returncode == CANNOT_RUN and refused.stderr.count("\n") == 1, refused.stderr
+        assert refused.stderr.startswith("-c: --") and "Traceback" not in refused.stderr
     assert node_arguments(["--policy", "f.pt", "--threads=2", "--peers", "h"], PolicyConfig) == [
         "--ros-args", "-p", 'policy:="f.pt"', "-p", "threads:=2"]
     assert node_arguments(["--ros-args", "-p", "a:=1", "--policy", "g.pt"], PolicyConfig) == [
