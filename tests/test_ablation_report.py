@@ -90,6 +90,7 @@ def test_extras_are_computed_once_and_fill_the_tables(tmp_path):
     text = report_text(data)
     assert "| E1 | 1 | 90.0 |" in text and "[-20, 200]" in text and "| 0.995 then 0.999 (obs E1) | 1 |" in text
     assert f"| E1 | {100 * extras['two_phase']['t_star_share']:.1f} |" in text
+    assert f"| E1 | 1 | `{run / 'snapshot.pt'}` | 90.0 | 90.0 |" in text  # the cited file and its own Test SR
     data["budget"]["gamma"]["minutes_per_trial"] = 60  # another budget: not the same configuration
     assert reference_rows("gamma", data) == {}
 

@@ -214,6 +214,22 @@ def two_phase_lines(table: dict[str, dict[str, Any]]) -> list[str]:
     return lines + [""]
 
 
+def cited_file_lines(table: dict[str, dict[str, Any]]) -> list[str]:
+    """The policy file each (configuration, seed) cites, its final snapshot, with that file's own
+    Test SR (the last of ``snapshot_test_sr``) beside its seed's 5-snapshot mean (``test_sr``)."""
+    lines = ["The policy file of each trial (its final snapshot) and that file's own Test SR on the test missions "
+             "above, beside its seed's 5-snapshot mean:", "",
+             "| configuration | seed | policy file | the file's Test SR | the seed's 5-snapshot mean |", "|---|---|---|---|---|"]
+    for name, row in table.items():
+        for seed, files, snaps, mean in zip(row["seeds"], row["policy_files"], row.get("snapshot_test_sr", []),
+                                            row["test_sr"]):
+            cited = files[-1] if isinstance(files, list) and files else files  # published: one path (or a note)
+            own = f"{100 * snaps[-1]:.1f}" if snaps else "-"
+            lines.append(f"| {name} | {seed} | {f'`{cited}`' if cited else '-'} | {own} | "
+                         f"{'-' if mean is None else f'{100 * mean:.1f}'} |")
+    return lines + [""]
+
+
 def reference_rows(study: str, data: dict[str, Any]) -> dict[str, dict[str, Any]]:
     """Rows another study holds that belong in this study's table: the gamma study's switch row
     is the observation study's E1 when both ran at the same budget and profile."""
@@ -306,7 +322,8 @@ def report_text(data: dict[str, Any]) -> str:
         lines += ["", "The paper's orderings at this budget:", ""]
         lines += [f"- {statement}: {ordering_verdict(kind, names, stats)}"
                   for s, statement, kind, names in ORDERINGS if s == study]
-        lines += ["", *two_phase_lines(table), f"![training curves](curves_{study}.png)", ""]
+        own = {name: row for name, row in table.items() if name in data["studies"][study]}  # no reference rows
+        lines += ["", *two_phase_lines(table), *cited_file_lines(own), f"![training curves](curves_{study}.png)", ""]
     return "\n".join(lines)
 
 
