@@ -89,6 +89,7 @@ def test_extras_are_computed_once_and_fill_the_tables(tmp_path):
     assert list(reference_rows("gamma", data)) == ["0.995 then 0.999 (obs E1)"]
     text = report_text(data)
     assert "| E1 | 1 | 90.0 |" in text and "[-20, 200]" in text and "| 0.995 then 0.999 (obs E1) | 1 |" in text
+    assert '--study obs --only "E1" --seeds 1' in text  # the part of the study that ran
     assert f"| E1 | {100 * extras['two_phase']['t_star_share']:.1f} |" in text
     assert f"| E1 | 1 | `{run / 'snapshot.pt'}` | 90.0 | 90.0 |" in text  # the cited file and its own Test SR
     data["budget"]["gamma"]["minutes_per_trial"] = 60  # another budget: not the same configuration

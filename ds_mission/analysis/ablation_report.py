@@ -287,6 +287,8 @@ def report_text(data: dict[str, Any]) -> str:
         count = budget.get("test_episodes_per_snapshot", 1000)
         episodes = f" --episodes {count}" if count != 1000 else ""  # the sweep's default
         paper_range = any("test_sr_paper_range" in row for row in table.values())
+        only = ("".join(f' --only "{name}"' for name in data["studies"][study])
+                if any(name not in table for name in PAPER.get(study, {})) else "")  # part of the study run so far
         lines += [f"## {study}", "",
                   f"Budget: {budget_words(budget)} of `{budget.get('profile')}` "
                   f"({budget.get('algorithm', 'ppo').upper()}) training per trial, one torch thread, "
@@ -294,7 +296,7 @@ def report_text(data: dict[str, Any]) -> str:
                   f"{budget.get('test_episodes_per_snapshot')} test missions per snapshot. "
                   f"Measured per trial: {spent_words(table)}.", "",
                   *([NOTES[study], ""] if study in NOTES else []),
-                  f"Command: `python -m ds_mission.sweep --study {study} --seeds {seeds}{' ' + more if more else ''} "
+                  f"Command: `python -m ds_mission.sweep --study {study}{only} --seeds {seeds}{' ' + more if more else ''} "
                   f"{budget_flags(budget)} --profile {budget.get('profile')}{episodes} "
                   "--out DIR`", "",
                   "| configuration | seeds | Training SR (ours) | Training SR (paper) | Test SR, paper's protocol (ours) "
