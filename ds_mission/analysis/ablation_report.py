@@ -384,36 +384,46 @@ def _wind_direction(dest: Path, policies: dict[str, list[Path]], episodes: int) 
     return wind_direction_ablation.report_lines(table)
 
 
-def _curve(run_dir: Path) -> tuple[np.ndarray, np.ndarray]:
+def _curve(run_dir: Path, column: str) -> tuple[np.ndarray, np.ndarray]:
+    """(steps, values) of ``column`` in a run's ``log.csv``, the rows where it has a value."""
     with (run_dir / "log.csv").open() as f:
-        rows = list(csv.DictReader(f))
-    return np.array([float(r["step"]) for r in rows]), np.array([float(r["train_success"]) for r in rows])
+        rows = [r for r in csv.DictReader(f) if r.get(column) not in (None, "", "nan")]
+    return np.array([float(r["step"]) for r in rows]), np.array([float(r[column]) for r in rows])
+
+
+CURVE_PANELS = (("train_success", "training success, last 2000 episodes (%)"),
+                ("eval_success", "selection SR: 1000 missions of the test\ndistribution, selection seeds (%)"))
 
 
 def curves_figure(study: str, results: list[dict[str, Any]], path: Path) -> Path:
-    """Training success (last 2000 episodes) against steps: mean and std band over the seeds of
-    each configuration, on the steps every seed reached."""
-    fig, ax = plt.subplots(figsize=(7, 4), layout="constrained")
-    by_config: dict[str, list[tuple[np.ndarray, np.ndarray]]] = {}
-    for r in results:
-        log = Path(r["run_dir"]) / "log.csv"
-        if log.exists():
-            by_config.setdefault(r["config"], []).append(_curve(Path(r["run_dir"])))
-    for name, curves in by_config.items():
-        end = min(c[0][-1] for c in curves if c[0].size) if all(c[0].size for c in curves) else 0.0
-        if end <= 0:
-            continue
-        grid = np.linspace(0.0, end, 100)
-        values = np.stack([np.interp(grid, steps, success) for steps, success in curves])
-        mean, std = values.mean(axis=0), values.std(axis=0)
-        ax.plot(grid / 1e6, 100 * mean, label=name)
-        ax.fill_between(grid / 1e6, 100 * (mean - std), 100 * (mean + std), alpha=0.2)
-    ax.set_xlabel("environment steps (M)")
-    ax.set_ylabel("training success, last 2000 episodes (%)")
-    ax.set_title(f"{study} study")
-    ax.set_ylim(0, 100)
-    if by_config:
-        ax.legend(fontsize=8)
+    """Two panels against environment steps, mean and std band over the seeds of each
+    configuration on the steps every seed reached: training success (last 2000 episodes) and the
+    trainer's selection evaluation (``eval_success``: the paper's test distribution at the
+    selection seeds, not the test seeds; a Test SR over training)."""
+    fig, axes = plt.subplots(1, len(CURVE_PANELS), figsize=(12, 4), layout="constrained")
+    for ax, (column, label) in zip(axes, CURVE_PANELS):
+        by_config: dict[str, list[tuple[np.ndarray, np.ndarray]]] = {}
+        for r in results:
+            if (Path(r["run_dir"]) / "log.csv").exists():
+                by_config.setdefault(r["config"], []).append(_curve(Path(r["run_dir"]), column))
+        for name, curves in by_config.items():
+            if not all(c[0].size for c in curves):
+                continue
+            start, end = max(c[0][0] for c in curves), min(c[0][-1] for c in curves)
+            if end <= start:
+                continue
+            grid = np.linspace(start, end, 100)
+            values = np.stack([np.interp(grid, steps, value) for steps, value in curves])
+            mean, std = values.mean(axis=0), values.std(axis=0)
+            ax.plot(grid / 1e6, 100 * mean, label=f"{name} ({len(curves)} seeds)")
+            ax.fill_between(grid / 1e6, 100 * (mean - std), 100 * (mean + std), alpha=0.2)
+        ax.set_xlabel("environment steps (M)")
+        ax.set_ylabel(label)
+        ax.set_ylim(0, 100)
+        ax.grid(alpha=0.3)
+        if by_config:
+            ax.legend(fontsize=8)
+    fig.suptitle(f"{study} study: mean and std over seeds")
     fig.savefig(path, dpi=120)
     plt.close(fig)
     return path
