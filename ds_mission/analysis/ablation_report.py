@@ -421,7 +421,7 @@ def curves_figure(study: str, results: list[dict[str, Any]], path: Path) -> Path
         ax.set_ylabel(label)
         ax.set_ylim(0, 100)
         ax.grid(alpha=0.3)
-        if by_config:
+        if ax.get_legend_handles_labels()[0]:  # a configuration drawn (its seeds share steps)
             ax.legend(fontsize=8)
     fig.suptitle(f"{study} study: mean and std over seeds")
     fig.savefig(path, dpi=120)
