@@ -40,6 +40,9 @@ def test_two_trial_sweep_writes_the_table_resumes_and_reports_a_failure(tmp_path
     assert copied["E1"]["policy_files"] == ["policies/mine/E1/seed1.pt"] and copied["broken"]["policy_files"] == [None]
     assert (published / "policies/mine/E1/seed1.pt").stat().st_size > 0 and (published / "curves_mine.png").exists()
     assert "| E1 | 1 |" in (published / "report.md").read_text()
+    # rebuilding the tables of finished trials with another --workers keeps how they were trained
+    assert main([*argv[:-4], "--workers", "1", "--out", str(out), "--only", "E1", "--only", "E2"]) == 0
+    assert json.loads((out / "ablations.json").read_text())["budget"]["mine"]["trials_at_a_time"] == 2
 
 
 def test_seed_counts_per_configuration_and_seed_major_order(tmp_path):

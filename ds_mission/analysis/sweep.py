@@ -387,6 +387,17 @@ def selected_study(args: argparse.Namespace) -> tuple[str, dict[str, tuple[str |
     return study, configs, seeds_of
 
 
+def trials_at_a_time(out: Path, study: str, trials: list[Trial], workers: int) -> int:
+    """The trials at a time that the study's table states: ``workers`` when this call runs a
+    trial, else what ``out/ablations.json`` recorded when they ran (a call that only rebuilds or
+    publishes the tables does not restate how they were trained). ``ValueError`` as
+    :func:`finished`."""
+    table = out / "ablations.json"
+    if any(finished(t) is None for t in trials) or not table.exists():
+        return workers
+    return json.loads(table.read_text()).get("budget", {}).get(study, {}).get("trials_at_a_time", workers)
+
+
 def main(argv: list[str] | None = None) -> int:
     from ds_mission.analysis.ablation_report import publish, write_ablations
 
@@ -406,6 +417,7 @@ def main(argv: list[str] | None = None) -> int:
     trials = plan(study, configs, args.seeds, args.profile, args.budget_minutes, args.episodes, args.out.absolute(),
                   seeds_of, device, args.budget_steps)
     try:
+        at_a_time = trials_at_a_time(args.out, study, trials, args.workers)
         results = run_sweep(trials, args.out.absolute(), args.workers, args.address, gpus=args.gpus_per_trial)
     except (ValueError, ConnectionError) as exc:
         return fail(TOOL, exc)
@@ -417,7 +429,7 @@ def main(argv: list[str] | None = None) -> int:
               "clock": "steps" if args.budget_steps else "cpu", "profile": args.profile,
               # the trials' own (a configuration may train with another profile: STUDY_PROFILES)
               "algorithm": "/".join(sorted({PROFILES[t.profile].algorithm for t in trials})),
-              "trials_at_a_time": args.workers,
+              "trials_at_a_time": at_a_time,
               "test_episodes_per_snapshot": args.episodes, "address": args.address,
               "gpus_per_trial": args.gpus_per_trial}
     path = write_ablations(args.out, study, results, budget)
