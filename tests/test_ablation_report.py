@@ -39,6 +39,7 @@ def test_the_papers_test_sr_is_the_run_closest_to_the_mean_training_sr():
     row = data["studies"]["obs"]["E1"]
     assert paper_protocol_test_sr(row) == "89.0 +- 1.4 (seed 3)"
     assert row["snapshot_test_sr"][1] == [0.70, 0.72] and row["t_star_share"] == [None, None, None]
+    assert row["policy_file_test_sr"] == [0.93, 0.72, 0.90]  # each cited file (the final snapshot) on its own
     assert "test_sr_paper_range" not in row  # only where the paper trained on another psi_t range
 
 

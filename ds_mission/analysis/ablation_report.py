@@ -69,8 +69,8 @@ NOTES = {
             "128x128 is the profile's own size, as in the observation study's E1.",
 }
 # the lists of a configuration row in ablations.json, one entry per seed
-ROW_LISTS = ("seeds", "training_sr", "test_sr", "snapshot_test_sr", "status", "policy_files", "errors",
-             "t_star_share", "sir", "two_phase", "curriculum_range_deg", "test_sr_paper_range", "steps",
+ROW_LISTS = ("seeds", "training_sr", "test_sr", "snapshot_test_sr", "status", "policy_files", "policy_file_test_sr",
+             "errors", "t_star_share", "sir", "two_phase", "curriculum_range_deg", "test_sr_paper_range", "steps",
              "cpu_minutes")
 PUBLISHED_POLICY_BYTES = 1_000_000  # policy files larger than this are not copied into the docs
 
@@ -104,6 +104,8 @@ def merge(path: Path, study: str, results: list[dict[str, Any]], budget: dict[st
         row["snapshot_test_sr"].append(r.get("snapshot_test_sr", []))
         row["status"].append(r["status"])
         row["policy_files"].append(r["policy_files"])
+        # the cited file (the final snapshot, published as policies/<study>/<config>/seed<k>.pt): its own Test SR
+        row["policy_file_test_sr"].append((r.get("snapshot_test_sr") or [None])[-1])
         row["errors"].append(r["error"])
         row["t_star_share"].append(two_phase.get("t_star_share"))
         row["sir"].append(two_phase.get("sir"))
