@@ -21,12 +21,13 @@ def test_every_step_is_a_sweep_command_the_sweep_accepts(tmp_path):
         elif args.profile == "paper_track" and study != "algorithm":
             assert args.budget_steps == paper_track_studies.STEPS and not args.budget_minutes
     assert list(paper_track_studies.PLAN)[0] == "E1"  # its Test SR decides whether the budget stands
+    assert list(paper_track_studies.PLAN)[1:3] == ["gamma", "algorithm"]  # the two-phase question, before the tables
 
 
 def test_dry_run_prints_the_steps_from_the_one_asked_and_writes_nothing(tmp_path, capsys):
     out = tmp_path / "paper"
-    assert paper_track_studies.main(["--out", str(out), "--from", "reward", "--dry-run"]) == 0
+    assert paper_track_studies.main(["--out", str(out), "--from", "obs", "--dry-run"]) == 0
     lines = capsys.readouterr().out.splitlines()
-    assert [line.split(":")[0] for line in lines] == ["[1/3] reward", "[2/3] algorithm", "[3/3] E1_paper_steps"]
+    assert [line.split(":")[0] for line in lines] == ["[1/3] obs", "[2/3] reward", "[3/3] E1_paper_steps"]
     assert [line.split("--out ")[1] for line in lines] == [str(out), str(out), str(out / "paper_steps")]
     assert not out.exists()
