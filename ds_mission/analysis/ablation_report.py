@@ -105,7 +105,7 @@ def merge(path: Path, study: str, results: list[dict[str, Any]], budget: dict[st
         row["status"].append(r["status"])
         row["policy_files"].append(r["policy_files"])
         # the cited file (the final snapshot, published as policies/<study>/<config>/seed<k>.pt): its own Test SR
-        row["policy_file_test_sr"].append((r.get("snapshot_test_sr") or [None])[-1])
+        row["policy_file_test_sr"].append(final_snapshot_sr(r.get("snapshot_test_sr")))
         row["errors"].append(r["error"])
         row["t_star_share"].append(two_phase.get("t_star_share"))
         row["sir"].append(two_phase.get("sir"))
@@ -216,6 +216,12 @@ def two_phase_lines(table: dict[str, dict[str, Any]]) -> list[str]:
     return lines + [""]
 
 
+def final_snapshot_sr(snapshot_test_sr: list[float] | None) -> float | None:
+    """The Test SR of a trial's final snapshot (its cited policy file): the last of its
+    ``snapshot_test_sr``, None for a trial without snapshots."""
+    return snapshot_test_sr[-1] if snapshot_test_sr else None
+
+
 def cited_file_lines(table: dict[str, dict[str, Any]]) -> list[str]:
     """The policy file each (configuration, seed) cites, its final snapshot, with that file's own
     Test SR (the last of ``snapshot_test_sr``) beside its seed's 5-snapshot mean (``test_sr``)."""
@@ -226,8 +232,9 @@ def cited_file_lines(table: dict[str, dict[str, Any]]) -> list[str]:
         for seed, files, snaps, mean in zip(row["seeds"], row["policy_files"], row.get("snapshot_test_sr", []),
                                             row["test_sr"]):
             cited = files[-1] if isinstance(files, list) and files else files  # published: one path (or a note)
-            own = f"{100 * snaps[-1]:.1f}" if snaps else "-"
-            lines.append(f"| {name} | {seed} | {f'`{cited}`' if cited else '-'} | {own} | "
+            own = final_snapshot_sr(snaps)  # rows written before policy_file_test_sr existed have snapshots too
+            lines.append(f"| {name} | {seed} | {f'`{cited}`' if cited else '-'} | "
+                         f"{'-' if own is None else f'{100 * own:.1f}'} | "
                          f"{'-' if mean is None else f'{100 * mean:.1f}'} |")
     return lines + [""]
 
@@ -386,10 +393,9 @@ def _wind_direction(dest: Path, policies: dict[str, list[Path]], episodes: int) 
     return wind_direction_ablation.report_lines(table)
 
 
-def _curve(run_dir: Path, column: str) -> tuple[np.ndarray, np.ndarray]:
-    """(steps, values) of ``column`` in a run's ``log.csv``, the rows where it has a value."""
-    with (run_dir / "log.csv").open() as f:
-        rows = [r for r in csv.DictReader(f) if r.get(column) not in (None, "", "nan")]
+def _curve(log: list[dict[str, str]], column: str) -> tuple[np.ndarray, np.ndarray]:
+    """(steps, values) of ``column`` in the rows of a run's ``log.csv`` where it has a value."""
+    rows = [r for r in log if r.get(column) not in (None, "", "nan")]
     return np.array([float(r["step"]) for r in rows]), np.array([float(r[column]) for r in rows])
 
 
@@ -402,13 +408,15 @@ def curves_figure(study: str, results: list[dict[str, Any]], path: Path) -> Path
     configuration on the steps every seed reached: training success (last 2000 episodes) and the
     trainer's selection evaluation (``eval_success``: the paper's test distribution at the
     selection seeds, not the test seeds; a Test SR over training)."""
+    logs: dict[str, list[list[dict[str, str]]]] = {}  # configuration -> each seed's log.csv rows
+    for r in results:
+        if (Path(r["run_dir"]) / "log.csv").exists():
+            with (Path(r["run_dir"]) / "log.csv").open() as f:
+                logs.setdefault(r["config"], []).append(list(csv.DictReader(f)))
     fig, axes = plt.subplots(1, len(CURVE_PANELS), figsize=(12, 4), layout="constrained")
     for ax, (column, label) in zip(axes, CURVE_PANELS):
-        by_config: dict[str, list[tuple[np.ndarray, np.ndarray]]] = {}
-        for r in results:
-            if (Path(r["run_dir"]) / "log.csv").exists():
-                by_config.setdefault(r["config"], []).append(_curve(Path(r["run_dir"]), column))
-        for name, curves in by_config.items():
+        for name, seed_logs in logs.items():
+            curves = [_curve(log, column) for log in seed_logs]
             if not all(c[0].size for c in curves):
                 continue
             start, end = max(c[0][0] for c in curves), min(c[0][-1] for c in curves)

@@ -114,15 +114,15 @@ def _validate(args: argparse.Namespace) -> None:
 
 
 def _validate_results(args: argparse.Namespace) -> None:
-    """``--policy`` names a policy file; ``--policy-report``, when it exists, is an evaluation
-    report; with ``--reuse-solves``, ``OUT/results.json`` holds today's solves."""
+    """``--policy`` names a policy file; ``--policy-report``, when it exists, is a JSON object
+    (read into ``args.report``); with ``--reuse-solves``, ``OUT/results.json`` holds today's
+    solves (read into ``args.previous``)."""
     from ds_mission.analysis.optimal_control.results import reused_solves
     from ds_policy.policy_file import resolve_policy_path
 
     if not resolve_policy_path(args.policy).is_file():
         raise ValueError(f"--policy {args.policy}: no policy file {resolve_policy_path(args.policy)}")
-    if args.policy_report.exists():
-        _read_json(args.policy_report, "--policy-report")
+    args.report = _read_json(args.policy_report, "--policy-report") if args.policy_report.exists() else None
     if args.reuse_solves:
         previous = args.out / "results.json"
         if not previous.is_file():
@@ -224,12 +224,11 @@ def _envelope(args: argparse.Namespace, started: float) -> int:
 def _results(args: argparse.Namespace, started: float) -> int:
     from ds_mission.analysis.optimal_control.results import add_policy_side, solve_all
 
-    report = json.loads(args.policy_report.read_text()) if args.policy_report.exists() else None
     args.out.mkdir(parents=True, exist_ok=True)
     if args.reuse_solves:
-        data = add_policy_side(args.previous, args.out, _printer(started), args.policy, report)
+        data = add_policy_side(args.previous, args.out, _printer(started), args.policy, args.report)
     else:
-        data = solve_all(args.out, args.workers, _printer(started), args.policy, report)
+        data = solve_all(args.out, args.workers, _printer(started), args.policy, args.report)
     data["command"] = _command()
     data["policy_report"] = str(args.policy_report)
     write_json(args.out / "results.json", data)

@@ -118,7 +118,8 @@ def _eta_epsilon(data: dict[str, Any]) -> list[str]:
                    f"{eps.min():.2f}-{eps.max():.2f}, correlation(eta, epsilon) = {corr:+.2f}")
     rl = data.get("policy_eta_epsilon")
     if rl:
-        out.append(f"- {_report_policy(data)} windows ({data.get('policy_report', 'docs/results/report.json')}): eta mean {_f(rl.get('eta_mean'), 2)}, epsilon "
+        source = data.get("policy_report", "docs/results/report.json")
+        out.append(f"- {_report_policy(data)} windows ({source}): eta mean {_f(rl.get('eta_mean'), 2)}, epsilon "
                    f"mean {_f(rl.get('epsilon_mean'), 2)}, correlation {_f(rl.get('correlation'), 2)}")
     return out + ["- definitions: docs/evaluation.md, \"Optimal cycles: travel and energy efficiency\"", ""]
 
