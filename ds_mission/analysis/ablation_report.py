@@ -20,6 +20,7 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
 from ds_mission.analysis import wind_direction_ablation  # noqa: E402
+from ds_mission.analysis.emergence import emergence_lines  # noqa: E402
 from ds_mission.analysis.trial_analysis import trial_extras  # noqa: E402
 
 # The paper's (Training SR, Test SR) in %, mean and std over five seeds; None where it gives none.
@@ -62,7 +63,7 @@ NOTES = {
              "profile's switch to gamma 0.999 and GAE lambda 0.98 from 20 % of the run on: that row is the "
              "observation study's E1 (the same configuration; shown here when both studies ran at the same budget).",
     "algorithm": "SAC, the paper's algorithm, on the paper track (`paper_track_sac`: 64 envs, 2x256 Leaky ReLU, "
-                 "batch 256, gamma 0.995 then 0.998 from 40 % of the run), one seed at the budget below; the paper "
+                 "batch 256, gamma 0.995 then 0.998 from 40 % of the run) at the budget below; the paper "
                  "column is the paper's E1 (SAC, 2e8 steps, 512x512x512).",
     "arch": "Actor and critic both get the hidden sizes named (the paper's 512x512x512/1024x1024x1024 has a "
             "wider critic: not run here, where a fixed CPU budget would give it a fraction of the updates). "
@@ -335,7 +336,7 @@ def report_text(data: dict[str, Any]) -> str:
                   for s, statement, kind, names in ORDERINGS if s == study]
         own = {name: row for name, row in table.items() if name in data["studies"][study]}  # no reference rows
         lines += ["", *two_phase_lines(table), *cited_file_lines(own), f"![training curves](curves_{study}.png)", ""]
-    return "\n".join(lines)
+    return "\n".join(lines + emergence_lines(data))
 
 
 def publish(out: Path, dest: Path, wind_direction_episodes: int = 200) -> Path:

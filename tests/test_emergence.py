@@ -1,0 +1,53 @@
+"""What makes the two-phase strategy emerge: a setting's t* share against its reference, with
+the verdict the seed spreads allow, and the report's section built from ablations.json."""
+
+import pytest
+
+from ds_mission.analysis.ablation_report import report_text
+from ds_mission.analysis.emergence import compare, emergence_lines
+
+
+def _row(shares: list[float | None]) -> dict:
+    """A configuration row of ablations.json with the given t* shares (None: a failed trial)."""
+    return {"seeds": list(range(1, len(shares) + 1)), "training_sr": [0.9] * len(shares),
+            "test_sr": [0.9] * len(shares), "snapshot_test_sr": [[0.9]] * len(shares),
+            "status": ["ok"] * len(shares), "policy_files": [["a.pt"]] * len(shares), "errors": [""] * len(shares),
+            "two_phase": [None if s is None else {"t_star_share": s} for s in shares]}
+
+
+@pytest.mark.parametrize("shares, reference, difference, verdict", [
+    ([0.90, 0.94], [0.40, 0.50], 47.0, "higher"),
+    ([0.20, 0.30], [0.40, 0.50], -20.0, "lower"),
+    ([0.50, 0.60], [0.20, 0.80], 5.0, "higher, not resolved (within the spreads)"),  # inside the reference's spread
+    ([0.10, 0.90], [0.40, 0.50], 5.0, "higher, not resolved (within the spreads)"),  # inside the setting's own
+    ([0.70], [0.60], 10.0, "higher"),  # single seeds have no spread
+])
+def test_a_difference_is_resolved_only_beyond_both_spreads(shares, reference, difference, verdict):
+    found, words = compare(shares, reference)
+    assert found == pytest.approx(difference) and words == verdict
+
+
+def test_the_section_compares_each_setting_with_the_configuration_it_changes():
+    steps = {"steps_per_trial": 80_000_000, "minutes_per_trial": None, "profile": "paper_track"}
+    data = {"budget": {"obs": steps, "gamma": steps, "reward": steps,
+                       "algorithm": {"steps_per_trial": None, "minutes_per_trial": 180, "profile": "paper_track"}},
+            "studies": {"obs": {"E1": _row([0.2, 0.6, 0.4]), "E4": _row([0.30, None, 0.34])},
+                        "gamma": {"0.995 constant": _row([0.90, 0.95])},
+                        "algorithm": {"sac": _row([0.5, 0.3])},
+                        "reward": {"rwd1": _row([0.5, 0.6]), "rwd3": _row([None, None])}}}
+    lines = emergence_lines(data)
+    assert "| discount | 0.995 constant | 90.0, 95.0 | 92.5 +- 3.5 | E1 | 40.0 +- 20.0 | +52.5 | higher |" in lines
+    assert "| observation set | E4 | 30.0, 34.0 | 32.0 +- 2.8 | E1 | 40.0 +- 20.0 | -8.0 | " \
+           "lower, not resolved (within the spreads) |" in lines  # the failed seed is left out
+    assert any(line.startswith("| algorithm | sac |") and "(the two studies have different budgets)" in line
+               for line in lines)
+    assert not any("rwd3" in line for line in lines)  # no two-phase figures: no row
+    assert "Resolved at this budget: discount (0.995 constant: higher than E1 by 52.5 points)." in lines
+    assert "## What makes the two-phase strategy emerge" in report_text(data)
+
+
+def test_without_a_resolved_difference_the_section_says_so_and_gives_the_reference_spread():
+    data = {"budget": {"obs": {}}, "studies": {"obs": {"E1": _row([0.2, 0.6]), "E2": _row([0.3, 0.5])}}}
+    assert emergence_lines(data)[-2] == ("No setting studied so far moves the share beyond the seed spread of the "
+                                         "configuration it changes. E1's own seeds span 20.0-60.0 %.")
+    assert emergence_lines({"budget": {}, "studies": {"obs": {"E1": _row([0.2, 0.6])}}}) == []  # nothing beside it
