@@ -13,6 +13,9 @@ with its own local Ray session), every PPO trial at :data:`STEPS` environment st
    With ``gamma`` it says whether the discount or the algorithm makes the two-phase strategy
    emerge, so it runs before the longer tables.
 4. ``obs``: the other six observation sets, 2 seeds each (E1's trials are reused).
+   ``obs_third_seeds`` then gives a third seed to each of them whose mean Test SR over seeds lies
+   within the spread of another set's (the issue's "3 where two means lie within their spreads"),
+   read from ``OUT/ablations.json``; with none, it runs nothing.
 5. ``reward``: Rwd.1-Rwd.4 at xi_edot = 5, 2 seeds each.
 6. ``E1_paper_steps``: E1 seeds 1 and 2 again at the paper's 2e8 steps, in ``OUT/paper_steps``
    (a sweep's ``--out`` holds one budget): what a budget 2.5x larger gives the same seeds.
@@ -26,11 +29,13 @@ networks cost 8-30x a 128x128 trial here (docs/cluster.md gives the GPU command)
 
 from __future__ import annotations
 
+import json
 import sys
 from pathlib import Path
 
 from ds_mission.analysis.sweep import main as sweep_main
 from ds_mission.exit_codes import CANNOT_RUN, INTERRUPTED, ArgumentParser, fail
+from ds_mission.analysis.statistics import mean_std
 from ds_sim.command_line import check_output_dir, positive_int
 
 TOOL = "python scripts/paper_track_studies.py"
@@ -43,11 +48,37 @@ PLAN: dict[str, list[str]] = {
     "gamma": ["--study", "gamma", "--seeds", "2", *PPO_BUDGET],
     "algorithm": ["--study", "algorithm", "--seeds", "2", "--profile", "paper_track", "--budget-minutes", "180"],
     "obs": ["--study", "obs", "--seeds", "2", "--seeds-of", f"E1={E1_SEEDS}", *PPO_BUDGET],
+    "obs_third_seeds": ["--study", "obs", "--seeds", "2", "--seeds-of", f"E1={E1_SEEDS}", *PPO_BUDGET],
     "reward": ["--study", "reward", "--seeds", "2", *PPO_BUDGET],
     "E1_paper_steps": ["--study", "obs", "--only", "E1", "--seeds", "2", "--profile", "paper_track",
                        "--budget-steps", str(PAPER_STEPS)],
 }
 SUBFOLDER = {"E1_paper_steps": "paper_steps"}  # steps whose budget differs from the studies': their own --out
+THIRD_SEED = {"obs_third_seeds": "obs"}  # step -> the study whose unresolved configurations get a third seed
+
+
+def unresolved(table: dict[str, dict], seeds: int = 3) -> list[str]:
+    """The configurations of a study's ``ablations.json`` table with fewer than ``seeds`` seeds
+    whose mean Test SR over seeds lies within the spread (the larger std over seeds, ddof 1) of
+    another configuration's: the report's "not resolved at this budget"."""
+    stats = {}
+    for name, row in table.items():
+        present = [v for v in row["test_sr"] if v is not None]
+        if present:
+            found = mean_std(present)
+            stats[name] = (found["mean"], found["std"] or 0.0, len(row["seeds"]))
+    return [name for name, (mean, std, count) in stats.items() if count < seeds and any(
+        abs(mean - other) <= max(std, other_std) for rival, (other, other_std, _) in stats.items() if rival != name)]
+
+
+def third_seed_flags(out: Path, study: str) -> list[str] | None:
+    """``--seeds-of NAME=3`` for each :func:`unresolved` configuration of ``study`` in
+    ``out/ablations.json``; None while that table does not hold the study."""
+    table = out / "ablations.json"
+    studies = json.loads(table.read_text())["studies"] if table.exists() else {}
+    if study not in studies:
+        return None
+    return [flag for name in unresolved(studies[study]) for flag in ("--seeds-of", f"{name}=3")]
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -63,7 +94,17 @@ def main(argv: list[str] | None = None) -> int:
         return fail(TOOL, exc)
     steps = list(PLAN)[list(PLAN).index(args.start):]
     for number, step in enumerate(steps, 1):
-        sweep_argv = [*PLAN[step], "--workers", str(args.workers), "--out", str(args.out / SUBFOLDER.get(step, ""))]
+        extra: list[str] | None = []
+        if step in THIRD_SEED:
+            extra = third_seed_flags(args.out, THIRD_SEED[step])
+            if not extra:
+                print(f"[{number}/{len(steps)}] {step}: " + ("decided from the table once its study has run"
+                      if extra is None else "every mean resolves against the others; nothing to run"), flush=True)
+                if extra is None and not args.dry_run:
+                    return fail(TOOL, ValueError(f"{args.out / 'ablations.json'} holds no {THIRD_SEED[step]} study"))
+                continue
+        sweep_argv = [*PLAN[step], *extra, "--workers", str(args.workers),
+                      "--out", str(args.out / SUBFOLDER.get(step, ""))]
         print(f"[{number}/{len(steps)}] {step}: python -m ds_mission.sweep {' '.join(sweep_argv)}", flush=True)
         if args.dry_run:
             continue

@@ -1,8 +1,11 @@
 """scripts/paper_track_studies.py: the paper track's studies in order, each step a sweep command
 the sweep accepts."""
 
+import json
 import sys
 from pathlib import Path
+
+import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "scripts"))
@@ -28,6 +31,32 @@ def test_dry_run_prints_the_steps_from_the_one_asked_and_writes_nothing(tmp_path
     out = tmp_path / "paper"
     assert paper_track_studies.main(["--out", str(out), "--from", "obs", "--dry-run"]) == 0
     lines = capsys.readouterr().out.splitlines()
-    assert [line.split(":")[0] for line in lines] == ["[1/3] obs", "[2/3] reward", "[3/3] E1_paper_steps"]
-    assert [line.split("--out ")[1] for line in lines] == [str(out), str(out), str(out / "paper_steps")]
+    assert [line.split(":")[0] for line in lines] == ["[1/4] obs", "[2/4] obs_third_seeds", "[3/4] reward",
+                                                      "[4/4] E1_paper_steps"]
+    assert lines[1].endswith("decided from the table once its study has run")  # obs has not run
+    assert [line.split("--out ")[1] for line in lines if "--out" in line] == [str(out), str(out), str(out / "paper_steps")]
     assert not out.exists()
+
+
+def _row(test_sr: list[float]) -> dict:
+    return {"seeds": list(range(1, len(test_sr) + 1)), "test_sr": test_sr}
+
+
+@pytest.mark.parametrize("table, third", [
+    ({"E1": _row([0.90, 0.92, 0.94]), "E2": _row([0.91, 0.95]), "E4": _row([0.60, 0.62])}, ["E2"]),  # E1 has 3 already
+    ({"E1": _row([0.90, 0.92, 0.94]), "E2": _row([0.70, 0.72]), "E4": _row([0.60, 0.62])}, []),  # all resolve
+    ({"E2": _row([0.80, 0.90]), "E3": _row([0.84, 0.86]), "E0": _row([0.2, None])}, ["E2", "E3"]),  # a failed seed
+])
+def test_a_third_seed_goes_where_two_means_lie_within_their_spreads(table, third):
+    assert paper_track_studies.unresolved(table) == third
+
+
+def test_the_third_seed_step_reads_the_obs_table(tmp_path, capsys):
+    out = tmp_path / "paper"
+    out.mkdir()
+    table = {"E1": _row([0.90, 0.92, 0.94, 0.9, 0.9, 0.9]), "E3": _row([0.91, 0.95]), "E0": _row([0.2, 0.25])}
+    (out / "ablations.json").write_text(json.dumps({"budget": {}, "studies": {"obs": table}}))
+    assert paper_track_studies.third_seed_flags(out, "obs") == ["--seeds-of", "E3=3"]
+    assert paper_track_studies.third_seed_flags(out, "reward") is None
+    assert paper_track_studies.main(["--out", str(out), "--from", "obs_third_seeds", "--dry-run"]) == 0
+    assert "--budget-steps 80000000 --seeds-of E3=3 --workers 2" in capsys.readouterr().out.splitlines()[0]
