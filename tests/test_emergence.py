@@ -1,10 +1,12 @@
 """What makes the two-phase strategy emerge: a setting's t* share against its reference, with
 the verdict the seed spreads allow, and the report's section built from ablations.json."""
 
+from pathlib import Path
+
 import pytest
 
 from ds_mission.analysis.ablation_report import report_text
-from ds_mission.analysis.emergence import compare, emergence_lines
+from ds_mission.analysis.emergence import compare, emergence_figure, emergence_lines
 
 
 def _row(shares: list[float | None]) -> dict:
@@ -27,7 +29,7 @@ def test_a_difference_is_resolved_only_beyond_both_spreads(shares, reference, di
     assert found == pytest.approx(difference) and words == verdict
 
 
-def test_the_section_compares_each_setting_with_the_configuration_it_changes():
+def test_the_section_compares_each_setting_with_the_configuration_it_changes(tmp_path):
     steps = {"steps_per_trial": 80_000_000, "minutes_per_trial": None, "profile": "paper_track"}
     data = {"budget": {"obs": steps, "gamma": steps, "reward": steps,
                        "algorithm": {"steps_per_trial": None, "minutes_per_trial": 180, "profile": "paper_track"}},
@@ -44,10 +46,12 @@ def test_the_section_compares_each_setting_with_the_configuration_it_changes():
     assert not any("rwd3" in line for line in lines)  # no two-phase figures: no row
     assert "Resolved at this budget: discount (0.995 constant: higher than E1 by 52.5 points)." in lines
     assert "## What makes the two-phase strategy emerge" in report_text(data)
+    assert emergence_figure(data, tmp_path / "f.png").stat().st_size > 10_000  # drawn
 
 
 def test_without_a_resolved_difference_the_section_says_so_and_gives_the_reference_spread():
     data = {"budget": {"obs": {}}, "studies": {"obs": {"E1": _row([0.2, 0.6]), "E2": _row([0.3, 0.5])}}}
-    assert emergence_lines(data)[-2] == ("No setting studied so far moves the share beyond the seed spread of the "
+    assert emergence_lines(data)[-4] == ("No setting studied so far moves the share beyond the seed spread of the "
                                          "configuration it changes. E1's own seeds span 20.0-60.0 %.")
-    assert emergence_lines({"budget": {}, "studies": {"obs": {"E1": _row([0.2, 0.6])}}}) == []  # nothing beside it
+    alone = {"budget": {}, "studies": {"obs": {"E1": _row([0.2, 0.6])}}}
+    assert emergence_lines(alone) == [] and emergence_figure(alone, Path("/nonexistent/f.png")) is None  # nothing beside it

@@ -20,7 +20,7 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
 from ds_mission.analysis import wind_direction_ablation  # noqa: E402
-from ds_mission.analysis.emergence import emergence_lines  # noqa: E402
+from ds_mission.analysis.emergence import FIGURE, emergence_figure, emergence_lines  # noqa: E402
 from ds_mission.analysis.trial_analysis import trial_extras  # noqa: E402
 
 # The paper's (Training SR, Test SR) in %, mean and std over five seeds; None where it gives none.
@@ -124,13 +124,14 @@ def merge(path: Path, study: str, results: list[dict[str, Any]], budget: dict[st
 
 
 def write_ablations(out: Path, study: str, results: list[dict[str, Any]], budget: dict[str, Any]) -> Path:
-    """Merge ``results`` into ``out/ablations.json``, redraw the study's curves, rewrite
-    ``out/report.md``; the report's path."""
+    """Merge ``results`` into ``out/ablations.json``, redraw the study's curves and the two-phase
+    emergence figure, rewrite ``out/report.md``; the report's path."""
     out.mkdir(parents=True, exist_ok=True)
     extras = [trial_extras(r) if r["status"] == "ok" else None for r in results]
     data = merge(out / "ablations.json", study, results, budget, extras)
     (out / "ablations.json").write_text(json.dumps(data, indent=1))
     curves_figure(study, results, out / f"curves_{study}.png")
+    emergence_figure(data, out / FIGURE)
     report = out / "report.md"
     report.write_text(report_text(data))
     return report
@@ -340,7 +341,7 @@ def report_text(data: dict[str, Any]) -> str:
 
 
 def publish(out: Path, dest: Path, wind_direction_episodes: int = 200) -> Path:
-    """Copy the tables (``ablations.json``, ``report.md``, ``curves_*.png``) from a sweep's ``out``
+    """Copy the tables (``ablations.json``, ``report.md``, ``curves_*.png``; the emergence figure redrawn) from a sweep's ``out``
     to ``dest`` with each trial's final snapshot policy file (up to ``PUBLISHED_POLICY_BYTES``, replacing the study's earlier ones,
     as ``policies/<study>/<config>/seed<k>.pt``); ``policy_files`` in the copied JSON then name
     the published file (or say it was left out for its size). With the observation study's E1
@@ -374,6 +375,7 @@ def publish(out: Path, dest: Path, wind_direction_episodes: int = 200) -> Path:
     if policies and all(policies.values()):
         text += "\n" + "\n".join(_wind_direction(dest, policies, wind_direction_episodes))
     (dest / "report.md").write_text(text)
+    emergence_figure(data, dest / FIGURE)
     for figure in out.glob("curves_*.png"):
         shutil.copyfile(figure, dest / figure.name)
     return dest

@@ -10,9 +10,16 @@ orderings use; otherwise the data do not say the setting moves the share.
 
 from __future__ import annotations
 
+from pathlib import Path
 from typing import Any
 
-from ds_mission.analysis.statistics import mean_std
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+
+from ds_mission.analysis.statistics import mean_std  # noqa: E402
 
 # study -> (the factor it varies, in words; (study, configuration) of the reference it is compared with)
 FACTORS: dict[str, tuple[str, tuple[str, str]]] = {
@@ -22,6 +29,7 @@ FACTORS: dict[str, tuple[str, tuple[str, str]]] = {
     "obs": ("observation set", ("obs", "E1")),
 }
 BUDGET_KEYS = ("minutes_per_trial", "steps_per_trial", "profile")  # what makes two studies' budgets equal
+FIGURE = "two_phase_emergence.png"  # beside report.md
 PAPER_SHARE = "> 96 %"  # the paper's share of trajectories with the two phases (SiR, Methods)
 
 
@@ -46,28 +54,40 @@ def _percent(fractions: list[float]) -> str:
     return f"{100 * stats['mean']:.1f}" + ("" if stats["std"] is None else f" +- {100 * stats['std']:.1f}")
 
 
-def emergence_lines(data: dict[str, Any]) -> list[str]:
-    """The report's section on what makes the two-phase strategy emerge: one table row per studied
-    setting that has a reference with two-phase figures, then the settings whose difference is
-    resolved. Empty while no setting beside a reference has its figures."""
+def comparisons(data: dict[str, Any]) -> list[dict[str, Any]]:
+    """Each studied setting that has two-phase figures beside a reference that has them too:
+    factor, setting, its shares, the reference's name and shares, and whether both studies ran
+    at the same budget."""
     studies, budgets = data["studies"], data["budget"]
-    rows, resolved = [], []
+    found = []
     for study, (factor, (ref_study, ref_name)) in FACTORS.items():
         reference = t_star_shares(studies.get(ref_study, {}).get(ref_name, {}))
         for name, row in studies.get(study, {}).items():
             shares = t_star_shares(row)
             if (study, name) == (ref_study, ref_name) or not shares or not reference:
                 continue
-            difference, verdict = compare(shares, reference)
-            same_budget = all(budgets.get(study, {}).get(k) == budgets.get(ref_study, {}).get(k) for k in BUDGET_KEYS)
-            rows.append(f"| {factor} | {name} | {', '.join(f'{100 * s:.1f}' for s in shares)} | {_percent(shares)} | "
-                        f"{ref_name} | {_percent(reference)} | {difference:+.1f} | {verdict}"
-                        f"{'' if same_budget else ' (the two studies have different budgets)'} |")
-            if "not resolved" not in verdict:
-                resolved.append(f"{factor} ({name}: {verdict} than {ref_name} by {abs(difference):.1f} points)")
+            found.append({"factor": factor, "setting": name, "shares": shares, "reference": ref_name,
+                          "reference_shares": reference,
+                          "same_budget": all(budgets.get(study, {}).get(k) == budgets.get(ref_study, {}).get(k)
+                                             for k in BUDGET_KEYS)})
+    return found
+
+
+def emergence_lines(data: dict[str, Any]) -> list[str]:
+    """The report's section on what makes the two-phase strategy emerge: one table row per
+    :func:`comparisons` entry, the settings whose difference is resolved and the figure
+    (:data:`FIGURE`, drawn by :func:`emergence_figure`). Empty while there is no comparison."""
+    rows, resolved = [], []
+    for c in comparisons(data):
+        difference, verdict = compare(c["shares"], c["reference_shares"])
+        rows.append(f"| {c['factor']} | {c['setting']} | {', '.join(f'{100 * s:.1f}' for s in c['shares'])} | "
+                    f"{_percent(c['shares'])} | {c['reference']} | {_percent(c['reference_shares'])} | "
+                    f"{difference:+.1f} | {verdict}{'' if c['same_budget'] else ' (the two studies have different budgets)'} |")
+        if "not resolved" not in verdict:
+            resolved.append(f"{c['factor']} ({c['setting']}: {verdict} than {c['reference']} by {abs(difference):.1f} points)")
     if not rows:
         return []
-    spread = t_star_shares(studies.get("obs", {}).get("E1", {}))
+    spread = t_star_shares(data["studies"].get("obs", {}).get("E1", {}))
     span = f" E1's own seeds span {100 * min(spread):.1f}-{100 * max(spread):.1f} %." if spread else ""
     conclusion = ("Resolved at this budget: " + "; ".join(resolved) + "." if resolved else
                   "No setting studied so far moves the share beyond the seed spread of the configuration it changes." + span)
@@ -78,4 +98,36 @@ def emergence_lines(data: dict[str, Any]) -> list[str]:
             f"where it is larger than both standard deviations over seeds. The paper: {PAPER_SHARE}.", "",
             "| factor | setting | t* share per seed (%) | mean +- std (%) | against | its mean +- std (%) | "
             "difference (points) | verdict |", "|---|---|---|---|---|---|---|---|",
-            *rows, "", conclusion, ""]
+            *rows, "", conclusion, "", f"![two-phase emergence]({FIGURE})", ""]
+
+
+def emergence_figure(data: dict[str, Any], path: Path) -> Path | None:
+    """Each :func:`comparisons` entry as a pair of columns (the reference, the setting): one dot
+    per seed, the mean as a bar with the std over seeds, the paper's 96 % as a line. None (and
+    nothing written) without a comparison."""
+    found = comparisons(data)
+    if not found:
+        return None
+    fig, ax = plt.subplots(figsize=(max(6.0, 1.6 * len(found) + 2), 4.5), layout="constrained")
+    ticks, labels = [], []
+    for i, c in enumerate(found):
+        for offset, name, shares, colour in ((0.0, c["reference"], c["reference_shares"], "tab:gray"),
+                                             (0.8, c["setting"], c["shares"], "tab:blue")):
+            x = 2.2 * i + offset
+            stats = mean_std(shares)
+            ax.bar(x, 100 * stats["mean"], width=0.7, color=colour, alpha=0.35,
+                   yerr=None if stats["std"] is None else 100 * stats["std"], capsize=4)
+            ax.scatter(np.full(len(shares), x), 100 * np.asarray(shares), color=colour, s=18, zorder=3)
+            ticks.append(x)
+            labels.append(f"{name}\n({c['factor']})" if offset else name)
+    ax.axhline(96, color="tab:red", linestyle="--", linewidth=1, label="the paper: > 96 %")
+    ax.set_xticks(ticks, labels, fontsize=8)
+    ax.set_ylabel("successful flights with a t* (%)")
+    ax.set_ylim(0, 100)
+    ax.grid(axis="y", alpha=0.3)
+    ax.legend(fontsize=8, loc="lower right")
+    ax.set_title("What makes the two-phase strategy emerge:\neach setting (blue) beside the configuration it changes (grey)",
+                 fontsize=10)
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+    return path
