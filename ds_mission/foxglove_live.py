@@ -30,7 +30,11 @@ class LiveConfig:
     """Parameters of the live-view node (ROS parameters of the same names)."""
 
     host: str = "127.0.0.1"  # WebSocket address; anything but loopback is the user's explicit choice
-    port: int = 8765
+    port: int = 8765  # TCP port, 0 (any free one) to 65535
+
+    def __post_init__(self) -> None:
+        if not 0 <= self.port <= 65535:
+            raise ValueError(f"port must be 0-65535 (0: any free port), got {self.port}")
 
 
 def channels() -> dict[str, foxglove.Channel]:

@@ -46,7 +46,8 @@ class RefusedInput(ValueError):
 
 def declare_config(node: Node, cls: type[C]) -> C:
     """Declare one parameter per field of the dataclass ``cls`` and build it from their values;
-    :class:`RefusedInput` for a value of the wrong type (``--ros-args -p rtf:=fast``)."""
+    :class:`RefusedInput` for a value of the wrong type (``--ros-args -p rtf:=fast``) or one the
+    dataclass's own check (a ``ValueError`` of its ``__post_init__``) refuses."""
     hints = typing.get_type_hints(cls)
     values: dict[str, Any] = {}
     for f in dataclasses.fields(cls):
@@ -61,7 +62,10 @@ def declare_config(node: Node, cls: type[C]) -> C:
                 values[f.name] = node.declare_parameter(f.name, default).value
         except InvalidParameterTypeException as exc:
             raise RefusedInput(f"parameter {f.name} must be of type {type(default).__name__}: {exc}") from None
-    return cls(**values)
+    try:
+        return cls(**values)
+    except ValueError as exc:
+        raise RefusedInput(str(exc)) from None
 
 
 def _ros_value(value: Any) -> Any:

@@ -360,6 +360,8 @@ ROWS = [
                                                     ("ds-observation-node", observation_node))],
     Row("ds-mission-node --options not JSON", mission_node.main, lambda w: ["--options", "{psi_t_deg"], CANNOT_RUN,
         "ds-mission-node: unreadable mission"),
+    Row("ds-foxglove-live --port out of range", foxglove_live.main, lambda w: ["--port", "70000"], CANNOT_RUN,
+        "ds-foxglove-live: port must be 0-65535 (0: any free port), got 70000"),
     Row("ds-foxglove-live --port taken", foxglove_live.main, lambda w: ["--port", str(w.taken_port)], CANNOT_RUN,
         "ds-foxglove-live: cannot serve on 127.0.0.1:"),
     Row("ds-recorder --out read-only", recorder.main, lambda w: ["--out", str(w / "ro" / "bag")], CANNOT_RUN,
