@@ -91,6 +91,9 @@ def test_extras_are_computed_once_and_fill_the_tables(tmp_path):
     text = report_text(data)
     assert "| E1 | 1 | 90.0 |" in text and "[-20, 200]" in text and "| 0.995 then 0.999 (obs E1) | 1 |" in text
     assert '--study obs --only "E1" --seeds 1' in text  # the part of the study that ran
+    # the gamma study's command runs its own row, not the reference it shows; it has no ordering of the paper
+    assert "`python -m ds_mission.sweep --study gamma --seeds 1 --budget-minutes 30 --profile paper_track --out DIR`" in text
+    assert text.count("The paper's orderings at this budget") == 1
     assert f"| E1 | {100 * extras['two_phase']['t_star_share']:.1f} |" in text
     assert f"| E1 | 1 | `{run / 'snapshot.pt'}` | 90.0 | 90.0 |" in text  # the cited file and its own Test SR
     data["budget"]["gamma"]["minutes_per_trial"] = 60  # another budget: not the same configuration

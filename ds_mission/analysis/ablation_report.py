@@ -292,9 +292,10 @@ def report_text(data: dict[str, Any]) -> str:
              "whose means lie within their spreads is marked not resolved at this budget.", ""]
     for study, table in data["studies"].items():
         budget = data["budget"].get(study, {})
+        own = table  # the study's own rows: its command runs these
         table = {**table, **reference_rows(study, data)}
-        seeds = Counter(len(r["seeds"]) for r in table.values()).most_common(1)[0][0]
-        more = " ".join(f'--seeds-of "{name}={len(r["seeds"])}"' for name, r in table.items() if len(r["seeds"]) != seeds)
+        seeds = Counter(len(r["seeds"]) for r in own.values()).most_common(1)[0][0]
+        more = " ".join(f'--seeds-of "{name}={len(r["seeds"])}"' for name, r in own.items() if len(r["seeds"]) != seeds)
         count = budget.get("test_episodes_per_snapshot", 1000)
         episodes = f" --episodes {count}" if count != 1000 else ""  # the sweep's default
         paper_range = any("test_sr_paper_range" in row for row in table.values())
@@ -332,10 +333,9 @@ def report_text(data: dict[str, Any]) -> str:
             paper = PAPER[study][name]
             lines.append(f"| {name} | 0 (not run) | - | {paper[0]} | - | - | {paper[1]} | - |"
                          + (" - |" if paper_range else "") + " - |")
-        lines += ["", "The paper's orderings at this budget:", ""]
-        lines += [f"- {statement}: {ordering_verdict(kind, names, stats)}"
-                  for s, statement, kind, names in ORDERINGS if s == study]
-        own = {name: row for name, row in table.items() if name in data["studies"][study]}  # no reference rows
+        orderings = [f"- {statement}: {ordering_verdict(kind, names, stats)}"
+                     for s, statement, kind, names in ORDERINGS if s == study]
+        lines += ["", "The paper's orderings at this budget:", "", *orderings] if orderings else []
         lines += ["", *two_phase_lines(table), *cited_file_lines(own), f"![training curves](curves_{study}.png)", ""]
     return "\n".join(lines + emergence_lines(data))
 
