@@ -6,7 +6,7 @@ from pathlib import Path
 import pytest
 
 from ds_mission.analysis.ablation_report import report_text
-from ds_mission.analysis.emergence import compare, emergence_figure, emergence_lines
+from ds_mission.analysis.emergence import compare, emergence_figure, emergence_lines, rank_p
 
 
 def _row(shares: list[float | None]) -> dict:
@@ -38,8 +38,8 @@ def test_the_section_compares_each_setting_with_the_configuration_it_changes(tmp
                         "algorithm": {"sac": _row([0.5, 0.3])},
                         "reward": {"rwd1": _row([0.5, 0.6]), "rwd3": _row([None, None])}}}
     lines = emergence_lines(data)
-    assert "| discount | 0.995 constant | 90.0, 95.0 | 92.5 +- 3.5 | E1 | 40.0 +- 20.0 | +52.5 | higher |" in lines
-    assert "| observation set | E4 | 30.0, 34.0 | 32.0 +- 2.8 | E1 | 40.0 +- 20.0 | -8.0 | " \
+    assert "| discount | 0.995 constant | 90.0, 95.0 | 92.5 +- 3.5 | E1 | 40.0 +- 20.0 | +52.5 | 0.200 | higher |" in lines
+    assert "| observation set | E4 | 30.0, 34.0 | 32.0 +- 2.8 | E1 | 40.0 +- 20.0 | -8.0 | 0.800 | " \
            "lower, not resolved (within the spreads) |" in lines  # the failed seed is left out
     assert any(line.startswith("| algorithm | sac |") and "(the two studies have different budgets)" in line
                for line in lines)
@@ -47,6 +47,11 @@ def test_the_section_compares_each_setting_with_the_configuration_it_changes(tmp
     assert "Resolved at this budget: discount (0.995 constant: higher than E1 by 52.5 points)." in lines
     assert "## What makes the two-phase strategy emerge" in report_text(data)
     assert emergence_figure(data, tmp_path / "f.png").stat().st_size > 10_000  # drawn
+
+
+def test_the_rank_test_says_how_much_few_seeds_can_tell():
+    assert rank_p([0.081, 0.168], [0.178, 0.617, 0.286, 0.492, 0.456, 0.867]) == pytest.approx(2 / 28)  # all below
+    assert rank_p([0.5], [0.4]) == 1.0  # one seed each: nothing to tell
 
 
 def test_without_a_resolved_difference_the_section_says_so_and_gives_the_reference_spread():

@@ -5,7 +5,9 @@ the configuration that setting changes, with the verdict the seed spreads allow.
 The share is a fraction per seed, read from ``ablations.json`` (``two_phase[k]["t_star_share"]``
 of each trial's final snapshot on 1000 test missions). A difference is *resolved* where it is
 larger than both configurations' standard deviations over seeds (ddof 1), the rule the report's
-orderings use; otherwise the data do not say the setting moves the share.
+orderings use; otherwise the data do not say the setting moves the share. Beside it, the exact
+two-sided Mann-Whitney p of the two sets of seeds says how much a few seeds can tell (two seeds
+against six, every one below: p = 0.071).
 """
 
 from __future__ import annotations
@@ -18,6 +20,7 @@ import matplotlib
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
+from scipy.stats import mannwhitneyu  # noqa: E402
 
 from ds_mission.analysis.statistics import mean_std  # noqa: E402
 
@@ -47,6 +50,11 @@ def compare(shares: list[float], reference: list[float]) -> tuple[float, str]:
     spread = 100 * max(setting["std"] or 0.0, ref["std"] or 0.0)
     direction = "higher" if difference > 0 else "lower"
     return difference, direction if abs(difference) > spread else f"{direction}, not resolved (within the spreads)"
+
+
+def rank_p(shares: list[float], reference: list[float]) -> float:
+    """The exact two-sided Mann-Whitney p of a setting's seeds against its reference's."""
+    return float(mannwhitneyu(shares, reference, alternative="two-sided", method="exact").pvalue)
 
 
 def _percent(fractions: list[float]) -> str:
@@ -82,7 +90,8 @@ def emergence_lines(data: dict[str, Any]) -> list[str]:
         difference, verdict = compare(c["shares"], c["reference_shares"])
         rows.append(f"| {c['factor']} | {c['setting']} | {', '.join(f'{100 * s:.1f}' for s in c['shares'])} | "
                     f"{_percent(c['shares'])} | {c['reference']} | {_percent(c['reference_shares'])} | "
-                    f"{difference:+.1f} | {verdict}{'' if c['same_budget'] else ' (the two studies have different budgets)'} |")
+                    f"{difference:+.1f} | {rank_p(c['shares'], c['reference_shares']):.3f} | "
+                    f"{verdict}{'' if c['same_budget'] else ' (the two studies have different budgets)'} |")
         if "not resolved" not in verdict:
             resolved.append(f"{c['factor']} ({c['setting']}: {verdict} than {c['reference']} by {abs(difference):.1f} points)")
     if not rows:
@@ -95,9 +104,10 @@ def emergence_lines(data: dict[str, Any]) -> list[str]:
             "The share of successful flights that have a t* (each trial's final snapshot, 1000 test missions), per "
             "seed, for each setting studied beside the configuration it changes (the discount, algorithm and "
             "observation set against E1; the rewards against Rwd.1 at the same weights). A difference is resolved "
-            f"where it is larger than both standard deviations over seeds. The paper: {PAPER_SHARE}.", "",
+            "where it is larger than both standard deviations over seeds; the exact two-sided Mann-Whitney p of "
+            f"the two sets of seeds says how much so few seeds can tell. The paper: {PAPER_SHARE}.", "",
             "| factor | setting | t* share per seed (%) | mean +- std (%) | against | its mean +- std (%) | "
-            "difference (points) | verdict |", "|---|---|---|---|---|---|---|---|",
+            "difference (points) | Mann-Whitney p | verdict |", "|---|---|---|---|---|---|---|---|---|",
             *rows, "", conclusion, "", f"![two-phase emergence]({FIGURE})", ""]
 
 
@@ -120,12 +130,12 @@ def emergence_figure(data: dict[str, Any], path: Path) -> Path | None:
             ax.scatter(np.full(len(shares), x), 100 * np.asarray(shares), color=colour, s=18, zorder=3)
             ticks.append(x)
             labels.append(f"{name}\n({c['factor']})" if offset else name)
-    ax.axhline(96, color="tab:red", linestyle="--", linewidth=1, label="the paper: > 96 %")
+    ax.axhline(96, color="tab:red", linestyle="--", linewidth=1)
+    ax.text(ticks[0] - 0.35, 97, "the paper: > 96 %", color="tab:red", fontsize=8, va="bottom")
     ax.set_xticks(ticks, labels, fontsize=8)
     ax.set_ylabel("successful flights with a t* (%)")
-    ax.set_ylim(0, 100)
+    ax.set_ylim(0, 102)
     ax.grid(axis="y", alpha=0.3)
-    ax.legend(fontsize=8, loc="lower right")
     ax.set_title("What makes the two-phase strategy emerge:\neach setting (blue) beside the configuration it changes (grey)",
                  fontsize=10)
     fig.savefig(path, dpi=120)
