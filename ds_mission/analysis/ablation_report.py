@@ -124,13 +124,17 @@ def merge(path: Path, study: str, results: list[dict[str, Any]], budget: dict[st
 
 
 def write_ablations(out: Path, study: str, results: list[dict[str, Any]], budget: dict[str, Any]) -> Path:
-    """Merge ``results`` into ``out/ablations.json``, redraw the study's curves and the two-phase
-    emergence figure, rewrite ``out/report.md``; the report's path."""
+    """Merge ``results`` into ``out/ablations.json``, redraw the study's curves (with its
+    reference rows' trials, :func:`reference_rows`) and the two-phase emergence figure, rewrite
+    ``out/report.md``; the report's path."""
     out.mkdir(parents=True, exist_ok=True)
     extras = [trial_extras(r) if r["status"] == "ok" else None for r in results]
     data = merge(out / "ablations.json", study, results, budget, extras)
     (out / "ablations.json").write_text(json.dumps(data, indent=1))
-    curves_figure(study, results, out / f"curves_{study}.png")
+    # the reference rows' trials drawn beside the study's own (their run folders hold the snapshots)
+    shown = [{"config": name, "run_dir": str(Path(files[-1]).parent)}
+             for name, row in reference_rows(study, data).items() for files in row["policy_files"] if files]
+    curves_figure(study, results + shown, out / f"curves_{study}.png")
     emergence_figure(data, out / FIGURE)
     report = out / "report.md"
     report.write_text(report_text(data))
