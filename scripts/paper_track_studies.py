@@ -14,7 +14,7 @@ with its own local Ray session), every PPO trial at :data:`STEPS` environment st
    emerge, so it runs before the longer tables.
 4. ``obs``: the other six observation sets, 2 seeds each (E1's trials are reused).
    ``obs_third_seeds`` then gives a third seed to each of them whose mean Test SR over seeds lies
-   within the spread of another set's (the issue's "3 where two means lie within their spreads"),
+   within the spread of another set's (three seeds where two means do not resolve),
    read from ``OUT/ablations.json``; with none, it runs nothing.
 5. ``reward``: Rwd.1-Rwd.4 at xi_edot = 5, 2 seeds each.
 6. ``E1_paper_steps``: E1 seeds 1 and 2 again at the paper's 2e8 steps, in ``OUT/paper_steps``

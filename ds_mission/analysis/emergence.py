@@ -1,6 +1,7 @@
-"""What makes the two-phase strategy emerge (issue 20, item 5): for each studied setting, the share
-of successful flights that have a t* (the soaring-to-gliding switch, Methods) beside the share of
-the configuration that setting changes, with the verdict the seed spreads allow.
+"""What makes the two-phase strategy emerge (docs/training.md, "The paper track"): for each
+studied setting, the share of successful flights that have a t* (the soaring-to-gliding switch,
+Methods) beside the share of the configuration that setting changes, with the verdict the seed
+spreads allow.
 
 The share is a fraction per seed, read from ``ablations.json`` (``two_phase[k]["t_star_share"]``
 of each trial's final snapshot on 1000 test missions). A difference is *resolved* where it is
