@@ -11,7 +11,7 @@ selection SR, the algorithm's losses), TensorBoard event files (``tb/``, the sam
 ``state_dict()``, the last observation, the curriculum, counters, the torch RNG), ``best.pt``
 (the exported policy with the best deterministic success rate on the selection seeds),
 ``snapshot_<step>.pt`` (exported at the fixed fractions ``snapshot_fractions`` of the run, of
-its steps or of its wall-time budget ``budget_minutes``: the paper's Test SR averages such fixed
+its steps or of its time budget ``budget_minutes`` on ``budget_clock``: the paper's Test SR averages such fixed
 late checkpoints), ``final.pt`` and ``summary.json``.
 
 Training SR (the paper's): the success rate of the training episodes that end in the last
