@@ -1,6 +1,7 @@
 """Training throughput per algorithm and profile on this machine.
 
     OMP_NUM_THREADS=1 python benchmarks/train_throughput.py [--profiles ppo sac paper] [--threads 1] [--compile]
+    OMP_NUM_THREADS=1 python benchmarks/train_throughput.py --profiles paper_track --study arch   # each network size
     python benchmarks/train_throughput.py --log runs/ppo/log.csv     # minutes to 50/90/95/97/98 % SR
     python benchmarks/train_throughput.py --log A/log.csv B/log.csv --plot sr.png [--card P.json]  # SR against minutes
 
@@ -8,7 +9,9 @@ For PPO: environment decision steps/s while collecting a rollout, gradient updat
 = one minibatch step of actor and critic) and the resulting end-to-end steps/s of an iteration.
 For SAC: gradient updates/s at the profile's batch size and the end-to-end steps/s implied by the
 profile's update ratio. ``--compile``: PPO's actor and critic networks through ``torch.compile``
-(inductor) for the update figure, to compare with the eager one. ``--log`` reads training logs (``log.csv``) and prints when the
+(inductor) for the update figure, to compare with the eager one. ``--study NAME``: each
+configuration of that ablation study (``ds_policy.config.STUDIES``) on each profile, with its cost
+relative to the profile's own. ``--log`` reads training logs (``log.csv``) and prints when the
 deterministic selection SR first reached 50 %, 90 %, 95 %, 97 % and 98 %; ``--plot`` draws their
 selection SR against minutes of training (PNG).
 """
@@ -25,7 +28,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from ds_policy.config import PROFILES, TrainConfig
+from ds_policy.config import PROFILES, STUDIES, TrainConfig, apply_overrides
 from ds_policy.ppo import PPOAgent
 from ds_policy.sac import ReplayBuffer, SACAgent
 from ds_policy.config import training_env_config
@@ -143,6 +146,8 @@ def main() -> None:
     parser.add_argument("--threads", type=int, default=1)
     parser.add_argument("--seconds", type=float, default=3.0)
     parser.add_argument("--compile", action="store_true", help="PPO's networks through torch.compile")
+    parser.add_argument("--study", choices=sorted(STUDIES), default=None,
+                        help="also each configuration of this ablation study, on each profile")
     parser.add_argument("--log", type=Path, nargs="*", default=[], help="training logs to read milestones from")
     parser.add_argument("--plot", type=Path, default=None, help="with --log: draw SR against minutes into this PNG")
     parser.add_argument("--card", type=Path, nargs="*", default=[],
@@ -157,12 +162,17 @@ def main() -> None:
         return
     print(f"torch threads: {args.threads}")
     for name in args.profiles:
-        cfg = PROFILES[name]
-        figures = ppo_figures(cfg, args.seconds, args.compile) if cfg.algorithm == "ppo" else sac_figures(cfg, args.seconds)
-        text = ", ".join(f"{k} {v:,.0f}" if v >= 10 else f"{k} {v:.2f}" for k, v in figures.items())
-        print(f"{name:13s} ({cfg.algorithm}, {cfg.env.num_envs} envs, hidden {cfg.network.actor_hidden}): {text}")
-        hours_per_million = 1e6 / figures["end-to-end steps/s"] / 3600
-        print(f"{'':13s} -> {hours_per_million:.3f} h per million environment steps (paper, RTX A4000: 0.3-0.6 h)")
+        base = None
+        for label, overrides in [(name, [])] + [(f"{name} {config}", over) for config, over in STUDIES.get(args.study, {}).items()]:
+            cfg = apply_overrides(PROFILES[name], list(overrides))
+            figures = ppo_figures(cfg, args.seconds, args.compile) if cfg.algorithm == "ppo" else sac_figures(cfg, args.seconds)
+            text = ", ".join(f"{k} {v:,.0f}" if v >= 10 else f"{k} {v:.2f}" for k, v in figures.items())
+            print(f"{label:13s} ({cfg.algorithm}, {cfg.env.num_envs} envs, hidden {cfg.network.actor_hidden}/"
+                  f"{cfg.network.critic_hidden}): {text}")
+            hours_per_million = 1e6 / figures["end-to-end steps/s"] / 3600
+            base = base or hours_per_million
+            print(f"{'':13s} -> {hours_per_million:.3f} h per million environment steps (paper, RTX A4000: 0.3-0.6 h)"
+                  + (f"; {hours_per_million / base:.1f}x the profile's own" if overrides else ""))
 
 
 if __name__ == "__main__":

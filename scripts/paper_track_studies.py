@@ -24,7 +24,8 @@ A finished trial is never run again, so after any stop the same command continue
 stopped; ``--from STEP`` starts at a later step. The run stops at the first step whose sweep
 fails (a failed trial, or input it refuses) with that sweep's exit code. ``--dry-run`` prints
 the commands and runs nothing. The architecture study is not a step: at equal steps its larger
-networks cost 8-30x a 128x128 trial here (docs/cluster.md gives the GPU command).
+networks cost 3-9x a 2x128 trial here, ~3.6-11 h each (docs/performance.md; docs/cluster.md gives
+the GPU command).
 """
 
 from __future__ import annotations
