@@ -12,13 +12,15 @@ with its own local Ray session), every PPO trial at :data:`STEPS` environment st
 3. ``algorithm``: SAC (``paper_track_sac``), 2 seeds at 180 CPU-minutes each, both cores busy.
    With ``gamma`` it says whether the discount or the algorithm makes the two-phase strategy
    emerge, so it runs before the longer tables.
-4. ``obs``: the other six observation sets, 2 seeds each (E1's trials are reused).
+4. ``E1_paper_steps``: E1 seeds 1 and 2 again at the paper's 2e8 steps, in ``OUT/paper_steps``
+   (a sweep's ``--out`` holds one budget): what a budget 2.5x larger gives the same seeds. It runs
+   before the tables because it says whether E1 reaches 93 % with more steps, which decides at
+   what budget the tables would mean more.
+5. ``obs``: the other six observation sets, 2 seeds each (E1's trials are reused).
    ``obs_third_seeds`` then gives a third seed to each of them whose mean Test SR over seeds lies
    within the spread of another set's (three seeds where two means do not resolve),
    read from ``OUT/ablations.json``; with none, it runs nothing.
-5. ``reward``: Rwd.1-Rwd.4 at xi_edot = 5, 2 seeds each.
-6. ``E1_paper_steps``: E1 seeds 1 and 2 again at the paper's 2e8 steps, in ``OUT/paper_steps``
-   (a sweep's ``--out`` holds one budget): what a budget 2.5x larger gives the same seeds.
+6. ``reward``: Rwd.1-Rwd.4 at xi_edot = 5, 2 seeds each.
 
 A finished trial is never run again, so after any stop the same command continues where it
 stopped; ``--from STEP`` starts at a later step. The run stops at the first step whose sweep
@@ -48,11 +50,11 @@ PLAN: dict[str, list[str]] = {
     "E1": ["--study", "obs", "--only", "E1", "--seeds", str(E1_SEEDS), *PPO_BUDGET],
     "gamma": ["--study", "gamma", "--seeds", "2", *PPO_BUDGET],
     "algorithm": ["--study", "algorithm", "--seeds", "2", "--profile", "paper_track", "--budget-minutes", "180"],
+    "E1_paper_steps": ["--study", "obs", "--only", "E1", "--seeds", "2", "--profile", "paper_track",
+                       "--budget-steps", str(PAPER_STEPS)],
     "obs": ["--study", "obs", "--seeds", "2", "--seeds-of", f"E1={E1_SEEDS}", *PPO_BUDGET],
     "obs_third_seeds": ["--study", "obs", "--seeds", "2", "--seeds-of", f"E1={E1_SEEDS}", *PPO_BUDGET],
     "reward": ["--study", "reward", "--seeds", "2", *PPO_BUDGET],
-    "E1_paper_steps": ["--study", "obs", "--only", "E1", "--seeds", "2", "--profile", "paper_track",
-                       "--budget-steps", str(PAPER_STEPS)],
 }
 SUBFOLDER = {"E1_paper_steps": "paper_steps"}  # steps whose budget differs from the studies': their own --out
 THIRD_SEED = {"obs_third_seeds": "obs"}  # step -> the study whose unresolved configurations get a third seed
