@@ -100,6 +100,21 @@ def test_extras_are_computed_once_and_fill_the_tables(tmp_path):
     assert reference_rows("gamma", data) == {}
 
 
+def test_the_gamma_curves_draw_the_reference_rows_trials_too(tmp_path, monkeypatch):
+    from ds_mission.analysis import ablation_report
+
+    drawn = {}
+    monkeypatch.setattr(ablation_report, "curves_figure",
+                        lambda study, results, path: drawn.setdefault(study, [(r["config"], r["run_dir"]) for r in results]))
+    e1 = _finished_trial(tmp_path, "E1", "20,-20.0,200.0")
+    budget = {"steps_per_trial": 80_000_000, "minutes_per_trial": None, "profile": "paper_track"}
+    ablation_report.write_ablations(tmp_path / "tables", "obs", [e1], budget)
+    gamma = {**e1, "study": "gamma", "config": "0.995 constant"}
+    ablation_report.write_ablations(tmp_path / "tables", "gamma", [gamma], budget)
+    assert drawn["gamma"] == [("0.995 constant", e1["run_dir"]), ("0.995 then 0.999 (obs E1)", e1["run_dir"])]
+    assert drawn["obs"] == [("E1", e1["run_dir"])]  # the observation study has no reference rows
+
+
 PAPER_ENV = {"weak_wind_fraction": 0.4, "weak_wind_range": [6.0, 10.0], "psi_t_edge_fraction": 0.5,
              "far_target_fraction": 0.0, "moving_target_fraction": 0.0, "obs_noise": 0.0}
 
