@@ -36,6 +36,7 @@ import json
 import sys
 from pathlib import Path
 
+from ds_mission.analysis.sweep import RESULT_FILE
 from ds_mission.analysis.sweep import main as sweep_main
 from ds_mission.exit_codes import CANNOT_RUN, INTERRUPTED, ArgumentParser, fail
 from ds_mission.analysis.statistics import mean_std
@@ -76,12 +77,17 @@ def unresolved(table: dict[str, dict], seeds: int = 3) -> list[str]:
 
 def third_seed_flags(out: Path, study: str) -> list[str] | None:
     """``--seeds-of NAME=3`` for each :func:`unresolved` configuration of ``study`` in
-    ``out/ablations.json``; None while that table does not hold the study."""
+    ``out/ablations.json``, and for each with fewer seeds in the table whose third seed has
+    finished already (the study's own step rewrites its table with 2 seeds when it runs again:
+    a third seed given in an earlier pass stays in); None while that table does not hold it."""
     table = out / "ablations.json"
     studies = json.loads(table.read_text())["studies"] if table.exists() else {}
     if study not in studies:
         return None
-    return [flag for name in unresolved(studies[study]) for flag in ("--seeds-of", f"{name}=3")]
+    ran = [name for name, row in studies[study].items() if len(row["seeds"]) < 3
+           and (out / study / name.replace("/", "-") / "seed3" / RESULT_FILE).exists()]
+    names = unresolved(studies[study])
+    return [flag for name in studies[study] if name in names or name in ran for flag in ("--seeds-of", f"{name}=3")]
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -60,5 +60,9 @@ def test_the_third_seed_step_reads_the_obs_table(tmp_path, capsys):
     (out / "ablations.json").write_text(json.dumps({"budget": {}, "studies": {"obs": table}}))
     assert paper_track_studies.third_seed_flags(out, "obs") == ["--seeds-of", "E3=3"]
     assert paper_track_studies.third_seed_flags(out, "reward") is None
+    (out / "obs" / "E0" / "seed3").mkdir(parents=True)
+    (out / "obs" / "E0" / "seed3" / "result.json").write_text("{}")  # given in an earlier pass: it stays
+    assert paper_track_studies.third_seed_flags(out, "obs") == ["--seeds-of", "E3=3", "--seeds-of", "E0=3"]
+    (out / "obs" / "E0" / "seed3" / "result.json").unlink()
     assert paper_track_studies.main(["--out", str(out), "--from", "obs_third_seeds", "--dry-run"]) == 0
     assert "--budget-steps 80000000 --seeds-of E3=3 --workers 2" in capsys.readouterr().out.splitlines()[0]
