@@ -39,7 +39,7 @@ from pathlib import Path
 from ds_mission.analysis.sweep import RESULT_FILE
 from ds_mission.analysis.sweep import main as sweep_main
 from ds_mission.exit_codes import CANNOT_RUN, INTERRUPTED, ArgumentParser, fail
-from ds_mission.analysis.statistics import mean_std
+from ds_mission.analysis.statistics import mean_std, separated
 from ds_sim.command_line import check_output_dir, positive_int
 
 TOOL = "python scripts/paper_track_studies.py"
@@ -70,9 +70,9 @@ def unresolved(table: dict[str, dict], seeds: int = 3) -> list[str]:
         present = [v for v in row["test_sr"] if v is not None]
         if present:
             found = mean_std(present)
-            stats[name] = (found["mean"], found["std"] or 0.0, len(row["seeds"]))
+            stats[name] = (found["mean"], found["std"], len(row["seeds"]))
     return [name for name, (mean, std, count) in stats.items() if count < seeds and any(
-        abs(mean - other) <= max(std, other_std) for rival, (other, other_std, _) in stats.items() if rival != name)]
+        not separated(mean - other, std, other_std) for rival, (other, other_std, _) in stats.items() if rival != name)]
 
 
 def third_seed_flags(out: Path, study: str) -> list[str] | None:

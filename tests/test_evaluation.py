@@ -16,7 +16,7 @@ from ds_sim.rollout import evaluate
 from ds_mission.analysis.evaluation import (Episodes, PolicyHandle, evaluation_config, outcome_maps,
                                    outcome_summary, outcomes_by_bin, resolve_policy)
 from ds_mission.analysis.parallel import Cell, run_cells
-from ds_mission.analysis.statistics import bin_index, binned_mean_2d, binned_rates, mean_std, wilson_interval
+from ds_mission.analysis.statistics import bin_index, binned_mean_2d, binned_rates, mean_std, separated, wilson_interval
 from ds_policy import export_policy
 from ds_sim.config import make_config
 from ds_sim.observations import observation_spec
@@ -64,6 +64,16 @@ def test_map_layout_and_occupancy():
 def test_mean_std():
     assert mean_std([0.95, 0.97]) == pytest.approx({"mean": 0.96, "std": np.std([0.95, 0.97], ddof=1), "n": 2})
     assert mean_std([0.5]) == {"mean": 0.5, "std": None, "n": 1}  # one value has no spread
+
+
+@pytest.mark.parametrize("difference, stds, resolved", [
+    (0.05, (0.01, 0.02), True),
+    (-0.05, (0.01, 0.06), False),  # within the larger spread, whichever sign
+    (0.02, (0.02,), False),  # equal to it: not beyond
+    (0.01, (None, None), True),  # single seeds have no spread
+])
+def test_a_difference_is_resolved_beyond_the_larger_spread(difference, stds, resolved):
+    assert separated(difference, *stds) is resolved
 
 
 def _same(a: Episodes, b: Episodes) -> bool:

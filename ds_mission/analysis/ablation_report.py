@@ -21,6 +21,7 @@ import numpy as np  # noqa: E402
 
 from ds_mission.analysis import wind_direction_ablation  # noqa: E402
 from ds_mission.analysis.emergence import FIGURE, emergence_figure, emergence_lines  # noqa: E402
+from ds_mission.analysis.statistics import separated  # noqa: E402
 from ds_mission.analysis.trial_analysis import trial_extras  # noqa: E402
 
 # The paper's (Training SR, Test SR) in %, mean and std over five seeds; None where it gives none.
@@ -172,7 +173,7 @@ def ordering_verdict(kind: str, names: tuple[Any, ...], stats: dict[str, tuple[f
             return "not run"
         mean, std = stats[name]
         verdict = "holds" if mean < threshold else "does not hold"
-        return verdict + ("" if abs(mean - threshold) > std else " (not resolved at this budget)")
+        return verdict + ("" if separated(mean - threshold, std) else " (not resolved at this budget)")
     if kind == "best":
         name = names[0]
         others = {n: v for n, v in stats.items() if n != name}
@@ -186,7 +187,7 @@ def ordering_verdict(kind: str, names: tuple[Any, ...], stats: dict[str, tuple[f
             return "not run"
         (rival_mean, rival_std), (mean, std) = stats[name], stats[rival]  # "name worse than rival"
     verdict = "holds" if mean > rival_mean else "does not hold"
-    resolved = abs(mean - rival_mean) > max(std, rival_std)
+    resolved = separated(mean - rival_mean, std, rival_std)
     return verdict + ("" if resolved else f" (not resolved at this budget: within the spreads, against {rival})")
 
 

@@ -23,7 +23,7 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 from scipy.stats import mannwhitneyu  # noqa: E402
 
-from ds_mission.analysis.statistics import mean_std  # noqa: E402
+from ds_mission.analysis.statistics import mean_std, separated  # noqa: E402
 
 # study -> (the factor it varies, in words; (study, configuration) of the reference it is compared with)
 FACTORS: dict[str, tuple[str, tuple[str, str]]] = {
@@ -47,10 +47,10 @@ def compare(shares: list[float], reference: list[float]) -> tuple[float, str]:
     its reference's: 'higher' or 'lower', with 'not resolved' where the difference lies within
     the larger of the two standard deviations (0 for a single seed)."""
     setting, ref = mean_std(shares), mean_std(reference)
-    difference = 100 * (setting["mean"] - ref["mean"])
-    spread = 100 * max(setting["std"] or 0.0, ref["std"] or 0.0)
+    difference = setting["mean"] - ref["mean"]
     direction = "higher" if difference > 0 else "lower"
-    return difference, direction if abs(difference) > spread else f"{direction}, not resolved (within the spreads)"
+    resolved = separated(difference, setting["std"], ref["std"])
+    return 100 * difference, direction if resolved else f"{direction}, not resolved (within the spreads)"
 
 
 def rank_p(shares: list[float], reference: list[float]) -> float:

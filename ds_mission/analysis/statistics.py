@@ -129,3 +129,10 @@ def mean_std(values: list[float] | np.ndarray) -> dict[str, float | None]:
     spread) of a few numbers."""
     v = np.asarray(values, dtype=float)
     return {"mean": float(v.mean()), "std": float(v.std(ddof=1)) if v.size > 1 else None, "n": int(v.size)}
+
+
+def separated(difference: float, *stds: float | None) -> bool:
+    """Whether a difference of two means is resolved: larger than the larger of their standard
+    deviations over seeds (None, one seed, counts as 0). The rule of every "not resolved at this
+    budget" in the ablation report and of the third seeds of the paper track's studies."""
+    return abs(difference) > max((std or 0.0) for std in stds)
