@@ -36,10 +36,10 @@ import json
 import sys
 from pathlib import Path
 
+from ds_mission.analysis.statistics import mean_std, separated
 from ds_mission.analysis.sweep import RESULT_FILE
 from ds_mission.analysis.sweep import main as sweep_main
 from ds_mission.exit_codes import CANNOT_RUN, INTERRUPTED, ArgumentParser, fail
-from ds_mission.analysis.statistics import mean_std, separated
 from ds_sim.command_line import check_output_dir, positive_int
 
 TOOL = "python scripts/paper_track_studies.py"
