@@ -37,7 +37,7 @@ import sys
 from pathlib import Path
 
 from ds_mission.analysis.statistics import mean_std, separated
-from ds_mission.analysis.sweep import RESULT_FILE
+from ds_mission.analysis.sweep import RESULT_FILE, trial_dir
 from ds_mission.analysis.sweep import main as sweep_main
 from ds_mission.exit_codes import CANNOT_RUN, INTERRUPTED, ArgumentParser, fail
 from ds_sim.command_line import check_output_dir, positive_int
@@ -47,14 +47,15 @@ STEPS = 80_000_000  # environment steps per PPO trial (docs/training.md: why ste
 PAPER_STEPS = 200_000_000  # the paper's training steps
 E1_SEEDS = 6
 PPO_BUDGET = ["--profile", "paper_track", "--budget-steps", str(STEPS)]
+OBS = ["--study", "obs", "--seeds", "2", "--seeds-of", f"E1={E1_SEEDS}", *PPO_BUDGET]  # every set; E1's seeds reused
 PLAN: dict[str, list[str]] = {
     "E1": ["--study", "obs", "--only", "E1", "--seeds", str(E1_SEEDS), *PPO_BUDGET],
     "gamma": ["--study", "gamma", "--seeds", "2", *PPO_BUDGET],
     "algorithm": ["--study", "algorithm", "--seeds", "2", "--profile", "paper_track", "--budget-minutes", "180"],
     "E1_paper_steps": ["--study", "obs", "--only", "E1", "--seeds", "2", "--profile", "paper_track",
                        "--budget-steps", str(PAPER_STEPS)],
-    "obs": ["--study", "obs", "--seeds", "2", "--seeds-of", f"E1={E1_SEEDS}", *PPO_BUDGET],
-    "obs_third_seeds": ["--study", "obs", "--seeds", "2", "--seeds-of", f"E1={E1_SEEDS}", *PPO_BUDGET],
+    "obs": OBS,
+    "obs_third_seeds": OBS,  # with --seeds-of NAME=3 from the table (third_seed_flags)
     "reward": ["--study", "reward", "--seeds", "2", *PPO_BUDGET],
 }
 SUBFOLDER = {"E1_paper_steps": "paper_steps"}  # steps whose budget differs from the studies': their own --out
@@ -85,7 +86,7 @@ def third_seed_flags(out: Path, study: str) -> list[str] | None:
     if study not in studies:
         return None
     ran = [name for name, row in studies[study].items() if len(row["seeds"]) < 3
-           and (out / study / name.replace("/", "-") / "seed3" / RESULT_FILE).exists()]
+           and (trial_dir(out, study, name, 3) / RESULT_FILE).exists()]
     names = unresolved(studies[study])
     return [flag for name in studies[study] if name in names or name in ran for flag in ("--seeds-of", f"{name}=3")]
 

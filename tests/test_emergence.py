@@ -25,8 +25,9 @@ def _row(shares: list[float | None]) -> dict:
     ([0.70], [0.60], 10.0, "higher"),  # single seeds have no spread
 ])
 def test_a_difference_is_resolved_only_beyond_both_spreads(shares, reference, difference, verdict):
-    found, words = compare(shares, reference)
+    found, words, resolved = compare(shares, reference)
     assert found == pytest.approx(difference) and words == verdict
+    assert resolved is ("not resolved" not in verdict)
 
 
 def test_the_section_compares_each_setting_with_the_configuration_it_changes(tmp_path):

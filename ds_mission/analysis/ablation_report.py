@@ -20,7 +20,7 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
 from ds_mission.analysis import wind_direction_ablation  # noqa: E402
-from ds_mission.analysis.emergence import FIGURE, emergence_figure, emergence_lines  # noqa: E402
+from ds_mission.analysis.emergence import FIGURE, emergence_figure, emergence_lines, same_budget  # noqa: E402
 from ds_mission.analysis.statistics import separated  # noqa: E402
 from ds_mission.analysis.trial_analysis import trial_extras  # noqa: E402
 
@@ -251,8 +251,7 @@ def reference_rows(study: str, data: dict[str, Any]) -> dict[str, dict[str, Any]
     is the observation study's E1 when both ran at the same budget and profile."""
     if study != "gamma" or "E1" not in data["studies"].get("obs", {}):
         return {}
-    same = all(data["budget"].get("obs", {}).get(k) == data["budget"]["gamma"].get(k)
-               for k in ("minutes_per_trial", "steps_per_trial", "profile"))
+    same = same_budget(data["budget"].get("obs", {}), data["budget"]["gamma"])
     return {"0.995 then 0.999 (obs E1)": data["studies"]["obs"]["E1"]} if same else {}
 
 

@@ -32,9 +32,14 @@ FACTORS: dict[str, tuple[str, tuple[str, str]]] = {
     "reward": ("reward", ("reward", "rwd1")),
     "obs": ("observation set", ("obs", "E1")),
 }
-BUDGET_KEYS = ("minutes_per_trial", "steps_per_trial", "profile")  # what makes two studies' budgets equal
 FIGURE = "two_phase_emergence.png"  # beside report.md
 PAPER_SHARE = "> 96 %"  # the paper's share of trajectories with the two phases (SiR, Methods)
+
+
+def same_budget(first: dict[str, Any], second: dict[str, Any]) -> bool:
+    """Whether two studies' ``budget`` entries of ``ablations.json`` give their trials the same
+    budget: minutes, steps and profile."""
+    return all(first.get(k) == second.get(k) for k in ("minutes_per_trial", "steps_per_trial", "profile"))
 
 
 def t_star_shares(row: dict[str, Any]) -> list[float]:
@@ -42,15 +47,15 @@ def t_star_shares(row: dict[str, Any]) -> list[float]:
     return [f["t_star_share"] for f in row.get("two_phase", []) if f and f.get("t_star_share") is not None]
 
 
-def compare(shares: list[float], reference: list[float]) -> tuple[float, str]:
-    """(difference of the means in percentage points, verdict) of a setting's t* shares against
-    its reference's: 'higher' or 'lower', with 'not resolved' where the difference lies within
-    the larger of the two standard deviations (0 for a single seed)."""
+def compare(shares: list[float], reference: list[float]) -> tuple[float, str, bool]:
+    """(difference of the means in percentage points, verdict, resolved) of a setting's t* shares
+    against its reference's: 'higher' or 'lower', with 'not resolved' where the difference lies
+    within the larger of the two standard deviations (0 for a single seed)."""
     setting, ref = mean_std(shares), mean_std(reference)
     difference = setting["mean"] - ref["mean"]
     direction = "higher" if difference > 0 else "lower"
     resolved = separated(difference, setting["std"], ref["std"])
-    return 100 * difference, direction if resolved else f"{direction}, not resolved (within the spreads)"
+    return 100 * difference, direction if resolved else f"{direction}, not resolved (within the spreads)", resolved
 
 
 def rank_p(shares: list[float], reference: list[float]) -> float:
@@ -77,8 +82,7 @@ def comparisons(data: dict[str, Any]) -> list[dict[str, Any]]:
                 continue
             found.append({"factor": factor, "setting": name, "shares": shares, "reference": ref_name,
                           "reference_shares": reference,
-                          "same_budget": all(budgets.get(study, {}).get(k) == budgets.get(ref_study, {}).get(k)
-                                             for k in BUDGET_KEYS)})
+                          "same_budget": same_budget(budgets.get(study, {}), budgets.get(ref_study, {}))})
     return found
 
 
@@ -88,12 +92,12 @@ def emergence_lines(data: dict[str, Any]) -> list[str]:
     (:data:`FIGURE`, drawn by :func:`emergence_figure`). Empty while there is no comparison."""
     rows, resolved = [], []
     for c in comparisons(data):
-        difference, verdict = compare(c["shares"], c["reference_shares"])
+        difference, verdict, is_resolved = compare(c["shares"], c["reference_shares"])
         rows.append(f"| {c['factor']} | {c['setting']} | {', '.join(f'{100 * s:.1f}' for s in c['shares'])} | "
                     f"{_percent(c['shares'])} | {c['reference']} | {_percent(c['reference_shares'])} | "
                     f"{difference:+.1f} | {rank_p(c['shares'], c['reference_shares']):.3f} | "
                     f"{verdict}{'' if c['same_budget'] else ' (the two studies have different budgets)'} |")
-        if "not resolved" not in verdict:
+        if is_resolved:
             resolved.append(f"{c['factor']} ({c['setting']}: {verdict} than {c['reference']} by {abs(difference):.1f} points)")
     if not rows:
         return []

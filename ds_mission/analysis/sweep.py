@@ -156,6 +156,11 @@ def load_study(spec: str) -> tuple[str, dict[str, tuple[str | None, list[str]]]]
     return path.stem, configs
 
 
+def trial_dir(out: Path, study: str, config: str, seed: int) -> Path:
+    """The run folder of one (configuration, seed) of a study under a sweep's ``out``."""
+    return out / study / config.replace("/", "-") / f"seed{seed}"
+
+
 def plan(study: str, configs: dict[str, tuple[str | None, list[str]]], seeds: int, profile: str,
          budget_minutes: float, episodes: int, out: Path, seeds_of: dict[str, int] | None = None,
          device: str = "cpu", budget_steps: int = 0) -> list[Trial]:
@@ -164,7 +169,7 @@ def plan(study: str, configs: dict[str, tuple[str | None, list[str]]], seeds: in
     sweep stopped early has seen every configuration."""
     counts = {name: (seeds_of or {}).get(name, seeds) for name in configs}
     return [Trial(study, name, seed, configs[name][0] or profile, tuple(configs[name][1]), budget_minutes, episodes,
-                  str(out / study / name.replace("/", "-") / f"seed{seed}"), device, budget_steps)
+                  str(trial_dir(out, study, name, seed)), device, budget_steps)
             for seed in range(1, max(counts.values()) + 1) for name in configs if seed <= counts[name]]
 
 
@@ -298,12 +303,13 @@ def check_gpus(ray: Any, gpus: float) -> None:
 
 
 def run_sweep(trials: list[Trial], out: Path, workers: int, address: str | None, progress: Any = print,
-              gpus: float = 0.0) -> list[dict[str, Any]]:
-    """Results of every trial (in the order given): stored ones reused, the rest run as Ray tasks
-    of one CPU and ``gpus`` GPUs each, their files in ``out`` (the driver's folder) wherever they
-    ran. ``ValueError`` (before any trial starts) where no node has ``gpus`` GPUs, or where ``out``
+              gpus: float = 0.0, stored: list[dict[str, Any] | None] | None = None) -> list[dict[str, Any]]:
+    """Results of every trial (in the order given): stored ones reused (``stored``, each trial's
+    :func:`finished` result where the caller read them already), the rest run as Ray tasks of one
+    CPU and ``gpus`` GPUs each, their files in ``out`` (the driver's folder) wherever they ran.
+    ``ValueError`` (before any trial starts) where no node has ``gpus`` GPUs, or where ``out``
     holds a finished trial of another budget or configuration."""
-    results: list[dict[str, Any] | None] = [finished(t) for t in trials]
+    results: list[dict[str, Any] | None] = list(stored) if stored is not None else [finished(t) for t in trials]
     todo = [i for i, r in enumerate(results) if r is None]
     progress(f"{len(trials)} trials: {len(trials) - len(todo)} done before, {len(todo)} to run")
     if not todo:
@@ -387,13 +393,13 @@ def selected_study(args: argparse.Namespace) -> tuple[str, dict[str, tuple[str |
     return study, configs, seeds_of
 
 
-def trials_at_a_time(out: Path, study: str, trials: list[Trial], workers: int) -> int:
+def trials_at_a_time(out: Path, study: str, stored: list[dict[str, Any] | None], workers: int) -> int:
     """The trials at a time that the study's table states: ``workers`` when this call runs a
-    trial, else what ``out/ablations.json`` recorded when they ran (a call that only rebuilds or
-    publishes the tables does not restate how they were trained). ``ValueError`` as
-    :func:`finished`."""
+    trial (one of ``stored``, each trial's :func:`finished` result, is None), else what
+    ``out/ablations.json`` recorded when they ran (a call that only rebuilds or publishes the
+    tables does not restate how they were trained)."""
     table = out / "ablations.json"
-    if any(finished(t) is None for t in trials) or not table.exists():
+    if any(r is None for r in stored) or not table.exists():
         return workers
     return json.loads(table.read_text()).get("budget", {}).get(study, {}).get("trials_at_a_time", workers)
 
@@ -417,8 +423,10 @@ def main(argv: list[str] | None = None) -> int:
     trials = plan(study, configs, args.seeds, args.profile, args.budget_minutes, args.episodes, args.out.absolute(),
                   seeds_of, device, args.budget_steps)
     try:
-        at_a_time = trials_at_a_time(args.out, study, trials, args.workers)
-        results = run_sweep(trials, args.out.absolute(), args.workers, args.address, gpus=args.gpus_per_trial)
+        stored = [finished(t) for t in trials]
+        at_a_time = trials_at_a_time(args.out, study, stored, args.workers)
+        results = run_sweep(trials, args.out.absolute(), args.workers, args.address, gpus=args.gpus_per_trial,
+                            stored=stored)
     except (ValueError, ConnectionError) as exc:
         return fail(TOOL, exc)
     except KeyboardInterrupt:
