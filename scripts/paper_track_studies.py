@@ -9,7 +9,9 @@ with its own local Ray session), every PPO trial at :data:`STEPS` environment st
 1. ``E1``: the observation study's reference set, 6 seeds (the issue asks for 5; the sixth fills
    the second core that an odd count leaves idle). Its Test SR says whether the budget stands.
 2. ``gamma``: the paper's constant 0.995 (its other row, the switch to 0.999, is E1).
-3. ``algorithm``: SAC (``paper_track_sac``), 2 seeds at 180 CPU-minutes each, both cores busy.
+3. ``algorithm``: SAC (``paper_track_sac``), one seed at 180 CPU-minutes on both cores
+   (``--threads-per-trial 2``): ~1.5 h of wall time, so that it ends within one working session
+   (a SAC checkpoint holds its replay buffer, too large to keep anywhere but the run folder).
    With ``gamma`` it says whether the discount or the algorithm makes the two-phase strategy
    emerge, so it runs before the longer tables.
 4. ``E1_paper_steps``: E1 seeds 1 and 2 again at the paper's 2e8 steps, in ``OUT/paper_steps``
@@ -51,7 +53,8 @@ OBS = ["--study", "obs", "--seeds", "2", "--seeds-of", f"E1={E1_SEEDS}", *PPO_BU
 PLAN: dict[str, list[str]] = {
     "E1": ["--study", "obs", "--only", "E1", "--seeds", str(E1_SEEDS), *PPO_BUDGET],
     "gamma": ["--study", "gamma", "--seeds", "2", *PPO_BUDGET],
-    "algorithm": ["--study", "algorithm", "--seeds", "2", "--profile", "paper_track", "--budget-minutes", "180"],
+    "algorithm": ["--study", "algorithm", "--seeds", "1", "--threads-per-trial", "2", "--profile", "paper_track",
+                  "--budget-minutes", "180"],
     "E1_paper_steps": ["--study", "obs", "--only", "E1", "--seeds", "2", "--profile", "paper_track",
                        "--budget-steps", str(PAPER_STEPS)],
     "obs": OBS,

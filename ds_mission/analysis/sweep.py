@@ -1,12 +1,12 @@
-"""Ablation studies on Ray: every (configuration, seed) of a study is one Ray task of one CPU
-(and ``--gpus-per-trial`` GPUs).
+"""Ablation studies on Ray: every (configuration, seed) of a study is one Ray task of
+``--threads-per-trial`` CPUs (one unless told; and ``--gpus-per-trial`` GPUs).
 
     python -m ds_mission.sweep --study obs|reward|arch|FILE --seeds K [--seeds-of NAME=K ...] [--only NAME ...]
         (--budget-steps N | --budget-minutes M | both) --out DIR [--profile ppo] [--episodes 1000]
-        [--workers 2] [--address ADDR] [--gpus-per-trial G]
+        [--workers 2] [--threads-per-trial 1] [--address ADDR] [--gpus-per-trial G]
 
 A trial trains ``python -m ds_policy.train --config PROFILE`` with its configuration's
-overrides, ``seed=k``, one torch thread and ``device=cpu`` (``device=cuda`` with
+overrides, ``seed=k``, ``threads=T`` (``--threads-per-trial``, 1 unless told) and ``device=cpu`` (``device=cuda`` with
 ``--gpus-per-trial G``: Ray reserves G GPUs, fractions allowed, for the task) into
 ``DIR/<study>/<config>/seed<k>``, for its budget: ``--budget-steps N`` environment steps
 (``total_steps=N``: the paper's protocol, the same learning on any machine) and/or
@@ -89,6 +89,7 @@ class Trial:
     run_dir: str  # on the driver
     device: str = "cpu"  # the trainer's device: cpu, or cuda on the GPUs Ray reserved for the task
     budget_steps: int = 0  # environment steps (total_steps); 0: the profile's own
+    threads: int = 1  # the trainer's torch threads, and the CPUs its Ray task holds
 
     def budget_settings(self) -> list[str]:
         """The trainer's settings of this trial's budget (after the configuration's overrides)."""
@@ -163,13 +164,13 @@ def trial_dir(out: Path, study: str, config: str, seed: int) -> Path:
 
 def plan(study: str, configs: dict[str, tuple[str | None, list[str]]], seeds: int, profile: str,
          budget_minutes: float, episodes: int, out: Path, seeds_of: dict[str, int] | None = None,
-         device: str = "cpu", budget_steps: int = 0) -> list[Trial]:
+         device: str = "cpu", budget_steps: int = 0, threads: int = 1) -> list[Trial]:
     """Every (configuration, seed) as a :class:`Trial`: seeds 1 .. ``seeds`` (1 .. ``seeds_of[name]``
     for the configurations named there), seed-major (every configuration's seed 1 first), so that a
     sweep stopped early has seen every configuration."""
     counts = {name: (seeds_of or {}).get(name, seeds) for name in configs}
     return [Trial(study, name, seed, configs[name][0] or profile, tuple(configs[name][1]), budget_minutes, episodes,
-                  str(trial_dir(out, study, name, seed)), device, budget_steps)
+                  str(trial_dir(out, study, name, seed)), device, budget_steps, threads)
             for seed in range(1, max(counts.values()) + 1) for name in configs if seed <= counts[name]]
 
 
@@ -207,7 +208,7 @@ def train_and_evaluate(trial: Trial, where: Path) -> dict[str, Any]:
     started = time.time()
     try:
         argv = ["--config", trial.profile, "--run-dir", str(where), *trial.overrides, f"seed={trial.seed}",
-                *trial.budget_settings(), "threads=1", f"device={trial.device}"]
+                *trial.budget_settings(), f"threads={trial.threads}", f"device={trial.device}"]
         # a trial folder without a checkpoint holds nothing to keep (a finished trial is skipped
         # before this, a failed one is tried again): start it over
         argv.append("--resume" if (where / CHECKPOINT).exists() else "--force")
@@ -277,19 +278,20 @@ def store(trial: Trial, result: dict[str, Any]) -> dict[str, Any]:
 
 def finished(trial: Trial) -> dict[str, Any] | None:
     """The stored result of a trial that completed (status ok), else None. ``ValueError`` where
-    the stored trial had another profile, overrides or budget: its folder is not this trial's."""
+    the stored trial had another profile, overrides, budget or thread count: its folder is not
+    this trial's."""
     if not trial.result_path.exists():
         return None
     result = json.loads(trial.result_path.read_text())
     if result.get("status") != "ok":
         return None
     stored = (result.get("profile"), tuple(result.get("overrides", ())), result.get("budget_minutes"),
-              result.get("budget_steps", 0))
-    if stored != (trial.profile, trial.overrides, trial.budget_minutes, trial.budget_steps):
+              result.get("budget_steps", 0), result.get("threads", 1))
+    if stored != (trial.profile, trial.overrides, trial.budget_minutes, trial.budget_steps, trial.threads):
         raise ValueError(f"{trial.result_path} holds a finished trial of profile {stored[0]}, overrides "
-                         f"{list(stored[1])}, {stored[2]} CPU-minutes and {stored[3]} steps, not this sweep's "
-                         f"({trial.profile}, {list(trial.overrides)}, {trial.budget_minutes}, {trial.budget_steps}); "
-                         "give another --out")
+                         f"{list(stored[1])}, {stored[2]} CPU-minutes, {stored[3]} steps and {stored[4]} threads, "
+                         f"not this sweep's ({trial.profile}, {list(trial.overrides)}, {trial.budget_minutes}, "
+                         f"{trial.budget_steps}, {trial.threads}); give another --out")
     return result
 
 
@@ -305,8 +307,8 @@ def check_gpus(ray: Any, gpus: float) -> None:
 def run_sweep(trials: list[Trial], out: Path, workers: int, address: str | None, progress: Any = print,
               gpus: float = 0.0, stored: list[dict[str, Any] | None] | None = None) -> list[dict[str, Any]]:
     """Results of every trial (in the order given): stored ones reused (``stored``, each trial's
-    :func:`finished` result where the caller read them already), the rest run as Ray tasks of one
-    CPU and ``gpus`` GPUs each, their files in ``out`` (the driver's folder) wherever they ran.
+    :func:`finished` result where the caller read them already), the rest run as Ray tasks of
+    ``trial.threads`` CPUs and ``gpus`` GPUs each, their files in ``out`` (the driver's folder) wherever they ran.
     ``ValueError`` (before any trial starts) where no node has ``gpus`` GPUs, or where ``out``
     holds a finished trial of another budget or configuration."""
     results: list[dict[str, Any] | None] = list(stored) if stored is not None else [finished(t) for t in trials]
@@ -317,12 +319,13 @@ def run_sweep(trials: list[Trial], out: Path, workers: int, address: str | None,
     with ray_session(workers, address) as ray, driver_folder(out) as folder:
         if gpus > 0:
             check_gpus(ray, gpus)
-        remote = ray.remote(num_cpus=1, num_gpus=gpus)(run_trial)
+        remote = ray.remote(run_trial)
         pending = {}
         for i in todo:  # a cut-short trial's files travel to whichever node continues it
             run_dir = Path(trials[i].run_dir)
             resume = [ray.put(trial_files(run_dir))] if (run_dir / CHECKPOINT).exists() else []
-            pending[remote.remote(trials[i], folder, resume)] = i
+            task = remote.options(num_cpus=trials[i].threads, num_gpus=gpus)
+            pending[task.remote(trials[i], folder, resume)] = i
         started = time.perf_counter()
         bar = tqdm(total=len(todo), desc="trials", unit="trial", file=sys.stderr, disable=not sys.stderr.isatty())
         while pending:
@@ -369,6 +372,8 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
     parser.add_argument("--profile", default="ppo", choices=sorted(PROFILES), help="training profile")
     parser.add_argument("--episodes", type=positive_int, default=1000, help="test missions per snapshot")
     parser.add_argument("--workers", type=positive_int, default=2, help="local Ray CPUs (trials at a time)")
+    parser.add_argument("--threads-per-trial", type=positive_int, default=1, metavar="T",
+                        help="torch threads of each trial, and the CPUs it holds (trials at a time: workers / T)")
     parser.add_argument("--address", default=None, help="an existing Ray cluster to join (docs/cluster.md)")
     parser.add_argument("--gpus-per-trial", type=gpu_count, default=0.0, metavar="G",
                         help="GPUs Ray reserves for each trial (fractions allowed), which then trains with "
@@ -393,15 +398,15 @@ def selected_study(args: argparse.Namespace) -> tuple[str, dict[str, tuple[str |
     return study, configs, seeds_of
 
 
-def trials_at_a_time(out: Path, study: str, stored: list[dict[str, Any] | None], workers: int) -> int:
-    """The trials at a time that the study's table states: ``workers`` when this call runs a
-    trial (one of ``stored``, each trial's :func:`finished` result, is None), else what
+def trials_at_a_time(out: Path, study: str, stored: list[dict[str, Any] | None], running: int) -> int:
+    """The trials at a time that the study's table states: ``running`` (this call's) when it runs
+    a trial (one of ``stored``, each trial's :func:`finished` result, is None), else what
     ``out/ablations.json`` recorded when they ran (a call that only rebuilds or publishes the
     tables does not restate how they were trained)."""
     table = out / "ablations.json"
     if any(r is None for r in stored) or not table.exists():
-        return workers
-    return json.loads(table.read_text()).get("budget", {}).get(study, {}).get("trials_at_a_time", workers)
+        return running
+    return json.loads(table.read_text()).get("budget", {}).get(study, {}).get("trials_at_a_time", running)
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -411,6 +416,9 @@ def main(argv: list[str] | None = None) -> int:
     try:
         if not (args.budget_steps or args.budget_minutes):
             raise ValueError("give a budget per trial: --budget-steps N and/or --budget-minutes M")
+        if args.address is None and args.threads_per_trial > args.workers:
+            raise ValueError(f"--threads-per-trial {args.threads_per_trial} is more than the {args.workers} CPUs "
+                             "of --workers: no trial could start")
         study, configs, seeds_of = selected_study(args)
         check_output_dir(args.out)
         if args.publish is not None:
@@ -421,10 +429,10 @@ def main(argv: list[str] | None = None) -> int:
     # absolute: a Ray worker's current folder is not the driver's (another node, or a shared folder
     # mounted there)
     trials = plan(study, configs, args.seeds, args.profile, args.budget_minutes, args.episodes, args.out.absolute(),
-                  seeds_of, device, args.budget_steps)
+                  seeds_of, device, args.budget_steps, args.threads_per_trial)
     try:
         stored = [finished(t) for t in trials]
-        at_a_time = trials_at_a_time(args.out, study, stored, args.workers)
+        at_a_time = trials_at_a_time(args.out, study, stored, args.workers // args.threads_per_trial)
         results = run_sweep(trials, args.out.absolute(), args.workers, args.address, gpus=args.gpus_per_trial,
                             stored=stored)
     except (ValueError, ConnectionError) as exc:
@@ -437,7 +445,7 @@ def main(argv: list[str] | None = None) -> int:
               "clock": "steps" if args.budget_steps else "cpu", "profile": args.profile,
               # the trials' own (a configuration may train with another profile: STUDY_PROFILES)
               "algorithm": "/".join(sorted({PROFILES[t.profile].algorithm for t in trials})),
-              "trials_at_a_time": at_a_time,
+              "trials_at_a_time": at_a_time, "threads_per_trial": args.threads_per_trial,
               "test_episodes_per_snapshot": args.episodes, "address": args.address,
               "gpus_per_trial": args.gpus_per_trial}
     path = write_ablations(args.out, study, results, budget)
