@@ -1,6 +1,7 @@
 """The paper track's studies, in order, as one command that resumes (docs/training.md, "The paper track").
 
-    python scripts/paper_track_studies.py --out runs/paper [--workers 2] [--from STEP] [--dry-run]
+    python scripts/paper_track_studies.py --out runs/paper [--publish docs/results/ablations] [--workers 2]
+        [--from STEP] [--dry-run]
 
 Each step is one ``python -m ds_mission.sweep`` into the same ``--out`` (run in this process,
 with its own local Ray session), every PPO trial at :data:`STEPS` environment steps of the
@@ -25,7 +26,11 @@ with its own local Ray session), every PPO trial at :data:`STEPS` environment st
 6. ``reward``: Rwd.1-Rwd.4 at xi_edot = 5, 2 seeds each.
 
 A finished trial is never run again, so after any stop the same command continues where it
-stopped; ``--from STEP`` starts at a later step. The run stops at the first step whose sweep
+stopped. With ``--publish DIR`` every step publishes its tables as its trials end (its
+``--publish``, in ``DIR`` or the step's subfolder of it), and a step first gives ``--out`` back
+the trials published there that it lacks (:mod:`ds_mission.analysis.restore`): on a new
+machine, where ``--out`` was lost, the same command goes on from the published tables.
+``--from STEP`` starts at a later step. The run stops at the first step whose sweep
 fails (a failed trial, or input it refuses) with that sweep's exit code. ``--dry-run`` prints
 the commands and runs nothing. The architecture study is not a step: at equal steps its larger
 networks cost 3-9x a 2x128 trial here, ~3.6-11 h each (docs/performance.md; docs/cluster.md gives
@@ -38,6 +43,7 @@ import json
 import sys
 from pathlib import Path
 
+from ds_mission.analysis.restore import restore
 from ds_mission.analysis.statistics import mean_std, separated
 from ds_mission.analysis.sweep import RESULT_FILE, trial_dir
 from ds_mission.analysis.sweep import main as sweep_main
@@ -99,14 +105,25 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--out", type=Path, required=True, help="the sweeps' folder (trials and tables)")
     parser.add_argument("--workers", type=positive_int, default=2, help="trials at a time")
     parser.add_argument("--from", dest="start", choices=list(PLAN), default="E1", help="the first step to run")
+    parser.add_argument("--publish", type=Path, default=None,
+                        help="each step's tables, policies and logs also here as its trials end (docs/results/ablations); "
+                             "trials published here that --out lacks are restored into it first")
     parser.add_argument("--dry-run", action="store_true", help="print the commands, run nothing")
     args = parser.parse_args(argv)
     try:
         check_output_dir(args.out)
+        if args.publish is not None:
+            check_output_dir(args.publish, "--publish")
     except ValueError as exc:
         return fail(TOOL, exc)
     steps = list(PLAN)[list(PLAN).index(args.start):]
     for number, step in enumerate(steps, 1):
+        out = args.out / SUBFOLDER.get(step, "")
+        published = args.publish / SUBFOLDER.get(step, "") if args.publish is not None else None
+        if published is not None and (published / "ablations.json").exists() and not args.dry_run:
+            count = restore(published, out.absolute(), progress=lambda line: None)
+            if count:
+                print(f"[{number}/{len(steps)}] {step}: {count} trials restored from {published} into {out}", flush=True)
         extra: list[str] | None = []
         if step in THIRD_SEED:
             extra = third_seed_flags(args.out, THIRD_SEED[step])
@@ -116,8 +133,8 @@ def main(argv: list[str] | None = None) -> int:
                 if extra is None and not args.dry_run:
                     return fail(TOOL, ValueError(f"{args.out / 'ablations.json'} holds no {THIRD_SEED[step]} study"))
                 continue
-        sweep_argv = [*PLAN[step], *extra, "--workers", str(args.workers),
-                      "--out", str(args.out / SUBFOLDER.get(step, ""))]
+        sweep_argv = [*PLAN[step], *extra, "--workers", str(args.workers), "--out", str(out),
+                      *(["--publish", str(published)] if published is not None else [])]
         print(f"[{number}/{len(steps)}] {step}: python -m ds_mission.sweep {' '.join(sweep_argv)}", flush=True)
         if args.dry_run:
             continue

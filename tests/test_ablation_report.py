@@ -43,6 +43,17 @@ def test_the_papers_test_sr_is_the_run_closest_to_the_mean_training_sr():
     assert "test_sr_paper_range" not in row  # only where the paper trained on another psi_t range
 
 
+def test_an_only_call_replaces_its_rows_and_keeps_the_others_at_the_same_budget(tmp_path):
+    path, budget = tmp_path / "ablations.json", {"steps_per_trial": 80_000_000, "profile": "paper_track"}
+    first = [_result("E1", 1, 0.9, [0.9]), _result("E2", 1, 0.8, [0.8]), _result("E2", 2, 0.7, [0.7])]
+    path.write_text(json.dumps(merge(path, "obs", first, budget)))
+    rows = merge(path, "obs", [_result("E1", 2, 0.5, [0.5])], budget, replaced={"E1"})["studies"]["obs"]
+    assert list(rows) == ["E1", "E2"] and rows["E1"]["seeds"] == [2] and rows["E2"]["seeds"] == [1, 2]
+    other = {**budget, "steps_per_trial": 200_000_000}  # another budget: the earlier rows do not join it
+    assert list(merge(path, "obs", [_result("E1", 2, 0.5, [0.5])], other, replaced={"E1"})["studies"]["obs"]) == ["E1"]
+    assert list(merge(path, "obs", [_result("E1", 2, 0.5, [0.5])], budget)["studies"]["obs"]) == ["E1"]  # no --only
+
+
 @pytest.mark.parametrize("kind, names, stats, verdict", [
     ("best", ("E1",), {"E1": (0.95, 0.01), "E2": (0.90, 0.02)}, "holds"),
     ("best", ("E1",), {"E1": (0.95, 0.05), "E2": (0.93, 0.02)}, "holds (not resolved at this budget: within the spreads, against E2)"),

@@ -31,7 +31,7 @@ import paper_track_studies  # noqa: E402
 import ship_paper_policy  # noqa: E402
 import swap_policy  # noqa: E402
 from ds_mission.analysis import evaluate  # noqa: E402
-from ds_mission.analysis import sweep  # noqa: E402
+from ds_mission.analysis import restore, sweep  # noqa: E402
 from ds_mission.analysis.optimal_control import cli as optimal_control  # noqa: E402
 from ds_mission import foxglove_live, mission_node, recorder  # noqa: E402
 from ds_mission.bag import BagWriter  # noqa: E402
@@ -200,6 +200,12 @@ def a_finished_e1(work: Path) -> None:
                                                    "overrides": ["env.observation_set=E1"], "budget_minutes": 30.0}))
 
 
+def a_published_table(work: Path) -> None:
+    """``work/docs/ablations.json``: a published folder of no study."""
+    (work / "docs").mkdir()
+    (work / "docs" / "ablations.json").write_text(json.dumps({"budget": {}, "studies": {}}))
+
+
 def sweep_argv(work: Path, study: str, *extra: str) -> list[str]:
     return ["--study", str(work / f"{study}.json"), "--profile", "tiny", "--budget-minutes", "1", *extra,
             "--out", str(work / "sweep")]
@@ -318,7 +324,9 @@ ROWS = [
         (("--episodes", "-3"), "--episodes: must be an integer >= 1"),
         (("--gpus-per-trial", "1.5"), "a fraction up to 1 or a whole number"),
         (("--gpus-per-trial", "nan"), "a fraction up to 1 or a whole number"),
-        (("--only", "E7"), "--only ['E7']: not configurations"))],
+        (("--only", "E7"), "--only ['E7']: not configurations"),
+        (("--threads-per-trial", "3"), "is more than the 2 CPUs of --workers"),
+        (("--threads-per-trial", "0"), "--threads-per-trial: must be an integer >= 1"))],
     Row("sweep no budget", sweep.main, lambda w: [a for a in sweep_argv(w, "good") if a not in ("--budget-minutes", "1")],
         CANNOT_RUN, "give a budget per trial", a_study),
     Row("sweep --out holds a trial of another budget", sweep.main, lambda w: sweep_argv(w, "good"), CANNOT_RUN,
@@ -331,6 +339,11 @@ ROWS = [
         CANNOT_RUN, "is a file", lambda w: (a_study(w), a_file(w))),
     Row("sweep --publish under a file", sweep.main, lambda w: sweep_argv(w, "good", "--publish", str(w / "file" / "d")),
         CANNOT_RUN, "--publish", lambda w: (a_study(w), a_file(w))),
+    # python -m ds_mission.restore: the published folder, the sweep's folder
+    Row("restore --published without ablations.json", restore.main, lambda w: ["--published", str(w), "--out",
+        str(w / "s")], CANNOT_RUN, "no ablations.json there"),
+    Row("restore --out under a file", restore.main, lambda w: ["--published", str(w / "docs"), "--out",
+        str(w / "file" / "s")], CANNOT_RUN, "is a file", lambda w: (a_file(w), a_published_table(w))),
     # scripts/paper_track_studies.py: the folder, the step
     Row("paper_track_studies --out under a file", paper_track_studies.main, lambda w: ["--out", str(w / "file" / "p")],
         CANNOT_RUN, "is a file", a_file),

@@ -37,7 +37,13 @@ def test_dry_run_prints_the_steps_from_the_one_asked_and_writes_nothing(tmp_path
     assert [line.split("--out ")[1] for line in lines if "--out" in line] == [str(out), str(out)]
     assert paper_track_studies.main(["--out", str(out), "--from", "E1_paper_steps", "--dry-run"]) == 0
     assert capsys.readouterr().out.splitlines()[0].endswith(f"--out {out / 'paper_steps'}")  # its own budget, own folder
-    assert not out.exists()
+    docs = tmp_path / "docs"  # --publish: each step's sweep publishes there, the 2e8 probe in its subfolder
+    assert paper_track_studies.main(["--out", str(out), "--publish", str(docs), "--from", "E1_paper_steps",
+                                     "--dry-run"]) == 0
+    lines = capsys.readouterr().out.splitlines()
+    assert lines[0].endswith(f"--out {out / 'paper_steps'} --publish {docs / 'paper_steps'}")
+    assert lines[1].endswith(f"--out {out} --publish {docs}")
+    assert not out.exists() and not docs.exists()
 
 
 def _row(test_sr: list[float]) -> dict:

@@ -22,6 +22,8 @@ def test_two_trial_sweep_writes_the_table_resumes_and_reports_a_failure(tmp_path
     argv = ["--study", str(study), "--seeds", "1", "--budget-minutes", "5", "--profile", "tiny", "--episodes", "8",
             "--workers", "2", "--out", str(out)]
     assert main(argv) == 1  # one trial failed
+    said = capsys.readouterr().out  # the tables after each trial that ends while others run, and at the end
+    assert "tables of 1 of 3 trials written" in said and "tables of 3 of 3 trials written" in said
     data = json.loads((out / "ablations.json").read_text())
     table = data["studies"]["mine"]
     assert table["E1"]["status"] == ["ok"] and table["E2"]["status"] == ["ok"]
@@ -34,11 +36,14 @@ def test_two_trial_sweep_writes_the_table_resumes_and_reports_a_failure(tmp_path
     capsys.readouterr()
     published = tmp_path / "docs"
     assert main([*argv, "--publish", str(published)]) == 1
-    assert "3 trials: 2 done before, 1 to run" in capsys.readouterr().out
+    said = capsys.readouterr().out
+    assert "3 trials: 2 done before, 1 to run" in said and "tables of 3 of 3 trials written" in said
     assert done == {name: (out / "mine" / name / "seed1" / "result.json").stat().st_mtime_ns for name in done}
     copied = json.loads((published / "ablations.json").read_text())["studies"]["mine"]
     assert copied["E1"]["policy_files"] == ["policies/mine/E1/seed1.pt"] and copied["broken"]["policy_files"] == [None]
     assert (published / "policies/mine/E1/seed1.pt").stat().st_size > 0 and (published / "curves_mine.png").exists()
+    log = (published / "logs/mine/E1/seed1.csv").read_text()  # what a lost --out gets back (ds_mission.restore)
+    assert log == (out / "mine" / "E1" / "seed1" / "log.csv").read_text() and log.startswith("step,")
     assert "| E1 | 1 |" in (published / "report.md").read_text()
     # rebuilding the tables of finished trials with another --workers keeps how they were trained
     assert main([*argv[:-4], "--workers", "1", "--out", str(out), "--only", "E1", "--only", "E2"]) == 0

@@ -74,7 +74,11 @@ NOTES = {
 ROW_LISTS = ("seeds", "training_sr", "test_sr", "snapshot_test_sr", "status", "policy_files", "policy_file_test_sr",
              "errors", "t_star_share", "sir", "two_phase", "curriculum_range_deg", "test_sr_paper_range", "steps",
              "cpu_minutes")
+# what must agree for a sweep's --only rows to join a study's earlier table
+SAME_BUDGET = {"minutes_per_trial": None, "steps_per_trial": None, "profile": None, "threads_per_trial": 1,
+               "test_episodes_per_snapshot": None}  # key -> its value where a table predates it
 PUBLISHED_POLICY_BYTES = 1_000_000  # policy files larger than this are not copied into the docs
+PUBLISHED_FILES = {"policies": ".pt", "logs": ".csv"}  # what publish copies of each trial: folder -> suffix
 
 
 def _best(means: dict[str, float]) -> str | None:
@@ -91,12 +95,19 @@ def _mean_std(values: list[float | None]) -> str:
 
 
 def merge(path: Path, study: str, results: list[dict[str, Any]], budget: dict[str, Any],
-          extras: list[dict[str, Any] | None] | None = None) -> dict[str, Any]:
-    """``ablations.json`` with this study's results replacing any earlier ones of the same name;
-    ``extras`` (one :func:`~ds_mission.analysis.trial_analysis.trial_extras` per result, None for
-    a failed trial) add the two-phase figures, the curriculum's range and the paper-range Test SR."""
+          extras: list[dict[str, Any] | None] | None = None, replaced: set[str] | None = None) -> dict[str, Any]:
+    """``ablations.json`` with this study's results replacing its earlier table: all of it, or with
+    ``replaced`` (the configurations a sweep's ``--only`` names) only those rows, where the earlier
+    table has the same budget (:data:`SAME_BUDGET`). ``extras`` (one
+    :func:`~ds_mission.analysis.trial_analysis.trial_extras` per result, None for a failed trial)
+    add the two-phase figures, the curriculum's range and the paper-range Test SR."""
     data = json.loads(path.read_text()) if path.exists() else {"budget": {}, "studies": {}}
-    table: dict[str, dict[str, list[Any]]] = {}
+    earlier = data["studies"].get(study, {})
+    before = data["budget"].get(study, {})
+    if replaced is None or any(before.get(key, default) != budget.get(key, default) for key, default in SAME_BUDGET.items()):
+        earlier = {}
+    kept = [name for name in earlier if name not in (replaced or ())]
+    table: dict[str, dict[str, list[Any]]] = {name: earlier[name] for name in kept}
     for r, extra in zip(results, extras or [None] * len(results)):
         row = table.setdefault(r["config"], {key: [] for key in ROW_LISTS})
         two_phase = (extra or {}).get("two_phase") or {}
@@ -116,21 +127,24 @@ def merge(path: Path, study: str, results: list[dict[str, Any]], budget: dict[st
         row["test_sr_paper_range"].append((extra or {}).get("test_sr_paper_range"))
         row["steps"].append(r.get("steps"))
         row["cpu_minutes"].append(r.get("cpu_minutes"))
-    for row in table.values():
-        if all(v is None for v in row["test_sr_paper_range"]):
+    for name, row in table.items():
+        if name not in kept and all(v is None for v in row["test_sr_paper_range"]):
             del row["test_sr_paper_range"]  # only where the paper trained on another range
-    data["studies"][study] = table
+    order = [*earlier, *(name for name in table if name not in earlier)]  # a replaced row keeps its place
+    data["studies"][study] = {name: table[name] for name in order if name in table}
     data["budget"][study] = budget
     return data
 
 
-def write_ablations(out: Path, study: str, results: list[dict[str, Any]], budget: dict[str, Any]) -> Path:
-    """Merge ``results`` into ``out/ablations.json``, redraw the study's curves (with its
+def write_ablations(out: Path, study: str, results: list[dict[str, Any]], budget: dict[str, Any],
+                    replaced: set[str] | None = None) -> Path:
+    """Merge ``results`` into ``out/ablations.json`` (:func:`merge`, ``replaced`` the rows they
+    replace; None: the study's table), redraw the study's curves (with its
     reference rows' trials, :func:`reference_rows`) and the two-phase emergence figure, rewrite
     ``out/report.md``; the report's path."""
     out.mkdir(parents=True, exist_ok=True)
     extras = [trial_extras(r) if r["status"] == "ok" else None for r in results]
-    data = merge(out / "ablations.json", study, results, budget, extras)
+    data = merge(out / "ablations.json", study, results, budget, extras, replaced)
     (out / "ablations.json").write_text(json.dumps(data, indent=1))
     # the reference rows' trials drawn beside the study's own (their run folders hold the snapshots)
     shown = [{"config": name, "run_dir": str(Path(files[-1]).parent)}
@@ -270,6 +284,8 @@ def budget_flags(budget: dict[str, Any]) -> str:
     flags = [f"--budget-steps {budget['steps_per_trial']}"] if budget.get("steps_per_trial") else []
     if budget.get("minutes_per_trial"):
         flags.append(f"--budget-minutes {budget['minutes_per_trial']:g}")
+    if budget.get("threads_per_trial", 1) != 1:  # part of a CPU-minute budget: what the minutes buy
+        flags.append(f"--threads-per-trial {budget['threads_per_trial']}")
     return " ".join(flags)
 
 
@@ -300,14 +316,15 @@ def report_text(data: dict[str, Any]) -> str:
         table = {**table, **reference_rows(study, data)}
         seeds = Counter(len(r["seeds"]) for r in own.values()).most_common(1)[0][0]
         more = " ".join(f'--seeds-of "{name}={len(r["seeds"])}"' for name, r in own.items() if len(r["seeds"]) != seeds)
-        count = budget.get("test_episodes_per_snapshot", 1000)
+        count, threads = budget.get("test_episodes_per_snapshot", 1000), budget.get("threads_per_trial", 1)
         episodes = f" --episodes {count}" if count != 1000 else ""  # the sweep's default
         paper_range = any("test_sr_paper_range" in row for row in table.values())
         only = ("".join(f' --only "{name}"' for name in data["studies"][study])
                 if any(name not in table for name in PAPER.get(study, {})) else "")  # part of the study run so far
         lines += [f"## {study}", "",
                   f"Budget: {budget_words(budget)} of `{budget.get('profile')}` "
-                  f"({budget.get('algorithm', 'ppo').upper()}) training per trial, one torch thread, "
+                  f"({budget.get('algorithm', 'ppo').upper()}) training per trial, "
+                  f"{threads} torch thread{'s' if threads != 1 else ''}, "
                   f"{budget.get('trials_at_a_time')} trials at a time; "
                   f"{budget.get('test_episodes_per_snapshot')} test missions per snapshot. "
                   f"Measured per trial: {spent_words(table)}.", "",
@@ -347,29 +364,37 @@ def report_text(data: dict[str, Any]) -> str:
 def publish(out: Path, dest: Path, wind_direction_episodes: int = 200) -> Path:
     """Copy the tables (``ablations.json``, ``report.md``, ``curves_*.png``; the emergence figure redrawn) from a sweep's ``out``
     to ``dest`` with each trial's final snapshot policy file (up to ``PUBLISHED_POLICY_BYTES``, replacing the study's earlier ones,
-    as ``policies/<study>/<config>/seed<k>.pt``); ``policy_files`` in the copied JSON then name
-    the published file (or say it was left out for its size). With the observation study's E1
+    as ``policies/<study>/<config>/seed<k>.pt``) and its training log (``log.csv``, as ``logs/<study>/<config>/seed<k>.csv``:
+    the curves, and what :mod:`ds_mission.analysis.restore` gives back to a lost ``out``); ``policy_files`` in the copied JSON
+    then name the published file (or say it was left out for its size). With the observation study's E1
     and G1 policies there, also Fig. S1-2 B (:mod:`ds_mission.analysis.wind_direction_ablation`,
     ``wind_direction_episodes`` per direction; kept from an earlier publish of the same files).
     Returns ``dest``."""
     dest.mkdir(parents=True, exist_ok=True)
     data = json.loads((out / "ablations.json").read_text())
     for study, table in data["studies"].items():
-        shutil.rmtree(dest / "policies" / study, ignore_errors=True)  # no file of an earlier publish stays
+        sources = {(name, seed): Path(files[-1]) for name, row in table.items()
+                   for seed, files in zip(row["seeds"], row["policy_files"]) if files}
+        kept = {key: (path.read_bytes(), _read_or_none(path.parent / "log.csv")) for key, path in sources.items()
+                if path.stat().st_size <= PUBLISHED_POLICY_BYTES}  # read before the earlier publish goes
+        for folder in PUBLISHED_FILES:
+            shutil.rmtree(dest / folder / study, ignore_errors=True)  # no file of an earlier publish stays
         for name, row in table.items():
             published = []
-            for seed, files in zip(row["seeds"], row["policy_files"]):
-                if not files:
+            for seed in row["seeds"]:
+                if (name, seed) not in sources:
                     published.append(None)
                     continue
-                source = Path(files[-1])
-                if source.stat().st_size > PUBLISHED_POLICY_BYTES:
-                    published.append(f"not published ({source.stat().st_size / 1e6:.1f} MB): {source.name} of the trial")
+                if (name, seed) not in kept:
+                    size = sources[name, seed].stat().st_size / 1e6
+                    published.append(f"not published ({size:.1f} MB): {sources[name, seed].name} of the trial")
                     continue
-                target = dest / "policies" / study / name.replace("/", "-") / f"seed{seed}.pt"
-                target.parent.mkdir(parents=True, exist_ok=True)
-                shutil.copyfile(source, target)
-                published.append(str(target.relative_to(dest)))
+                for folder, content in zip(PUBLISHED_FILES, kept[name, seed]):
+                    if content is not None:
+                        target = published_file(dest, folder, study, name, seed)
+                        target.parent.mkdir(parents=True, exist_ok=True)
+                        target.write_bytes(content)
+                published.append(str(published_file(dest, "policies", study, name, seed).relative_to(dest)))
             row["policy_files"] = published
     (dest / "ablations.json").write_text(json.dumps(data, indent=1))
     text = report_text(data)
@@ -383,6 +408,16 @@ def publish(out: Path, dest: Path, wind_direction_episodes: int = 200) -> Path:
     for figure in out.glob("curves_*.png"):
         shutil.copyfile(figure, dest / figure.name)
     return dest
+
+
+def published_file(dest: Path, folder: str, study: str, config: str, seed: int) -> Path:
+    """Where :func:`publish` puts a trial's final policy (``folder`` "policies") or its training
+    log ("logs") under ``dest``."""
+    return dest / folder / study / config.replace("/", "-") / f"seed{seed}{PUBLISHED_FILES[folder]}"
+
+
+def _read_or_none(path: Path) -> bytes | None:
+    return path.read_bytes() if path.exists() else None
 
 
 def _wind_direction(dest: Path, policies: dict[str, list[Path]], episodes: int) -> list[str]:
@@ -414,12 +449,16 @@ def curves_figure(study: str, results: list[dict[str, Any]], path: Path) -> Path
     """Two panels against environment steps, mean and std band over the seeds of each
     configuration on the steps every seed reached: training success (last 2000 episodes) and the
     trainer's selection evaluation (``eval_success``: the paper's test distribution at the
-    selection seeds, not the test seeds; a Test SR over training)."""
+    selection seeds, not the test seeds; a Test SR over training). Trials without a ``log.csv``
+    (restored from tables published before logs were) are counted under the figure."""
     logs: dict[str, list[list[dict[str, str]]]] = {}  # configuration -> each seed's log.csv rows
+    missing: Counter[str] = Counter()
     for r in results:
         if (Path(r["run_dir"]) / "log.csv").exists():
             with (Path(r["run_dir"]) / "log.csv").open() as f:
                 logs.setdefault(r["config"], []).append(list(csv.DictReader(f)))
+        elif r.get("status", "ok") == "ok":
+            missing[r["config"]] += 1
     fig, axes = plt.subplots(1, len(CURVE_PANELS), figsize=(12, 4), layout="constrained")
     for ax, (column, label) in zip(axes, CURVE_PANELS):
         for name, seed_logs in logs.items():
@@ -441,6 +480,9 @@ def curves_figure(study: str, results: list[dict[str, Any]], path: Path) -> Path
         if ax.get_legend_handles_labels()[0]:  # a configuration drawn (its seeds share steps)
             ax.legend(fontsize=8)
     fig.suptitle(f"{study} study: mean and std over seeds")
+    if missing:
+        fig.supxlabel("not drawn, no training log kept: " + ", ".join(f"{n} ({k} seeds)" for n, k in missing.items()),
+                      fontsize=8)
     fig.savefig(path, dpi=120)
     plt.close(fig)
     return path

@@ -35,8 +35,10 @@ unchanged. Progress: a line per finished trial, and a tqdm bar over the trials w
 terminal. ``FILE`` is a JSON or YAML list of ``{"name": ..., "overrides": [...], "profile": ...}``
 (profile optional), a user's own study with no code. ``ablation_report`` turns the results into
 ``ablations.json``, ``report.md`` and training-curve figures; ``--publish DIR`` copies those and
-each trial's final snapshot policy (small files only) to ``DIR`` (the repository's
-``docs/results/ablations``).
+each trial's final snapshot policy (small files only) and training log to ``DIR`` (the
+repository's ``docs/results/ablations``). Both are written again each time a trial ends, with
+the trials finished so far: a sweep cut short keeps the tables of what it finished, and
+``python -m ds_mission.restore`` gives a lost ``DIR`` back its published trials.
 
 Refused before any trial starts (one line on stderr, exit 2): a count below 1, no budget, a
 budget that is not a finite number > 0, an unknown study, profile, configuration or override, an ``--out`` that
@@ -56,7 +58,7 @@ import traceback
 from contextlib import contextmanager
 from dataclasses import asdict, dataclass
 from pathlib import Path
-from typing import Any, Iterator
+from typing import Any, Callable, Iterator
 
 import numpy as np
 import yaml
@@ -305,12 +307,15 @@ def check_gpus(ray: Any, gpus: float) -> None:
 
 
 def run_sweep(trials: list[Trial], out: Path, workers: int, address: str | None, progress: Any = print,
-              gpus: float = 0.0, stored: list[dict[str, Any] | None] | None = None) -> list[dict[str, Any]]:
+              gpus: float = 0.0, stored: list[dict[str, Any] | None] | None = None,
+              on_result: Callable[[list[dict[str, Any]]], None] | None = None) -> list[dict[str, Any]]:
     """Results of every trial (in the order given): stored ones reused (``stored``, each trial's
     :func:`finished` result where the caller read them already), the rest run as Ray tasks of
     ``trial.threads`` CPUs and ``gpus`` GPUs each, their files in ``out`` (the driver's folder) wherever they ran.
     ``ValueError`` (before any trial starts) where no node has ``gpus`` GPUs, or where ``out``
-    holds a finished trial of another budget or configuration."""
+    holds a finished trial of another budget or configuration. ``on_result`` gets the results so
+    far (stored ones and those run, in the trials' order) each time a trial ends while others
+    still run."""
     results: list[dict[str, Any] | None] = list(stored) if stored is not None else [finished(t) for t in trials]
     todo = [i for i, r in enumerate(results) if r is None]
     progress(f"{len(trials)} trials: {len(trials) - len(todo)} done before, {len(todo)} to run")
@@ -337,6 +342,8 @@ def run_sweep(trials: list[Trial], out: Path, workers: int, address: str | None,
                 error = one_line(f"{type(exc).__name__}: {exc}")
                 results[i] = r = {**failed_result(trials[i], error), "outputs": "lost"}
                 write_atomically(trials[i].result_path, json.dumps(r, indent=1).encode())
+            if on_result is not None and pending:
+                on_result([result for result in results if result is not None])
             shown = f"test SR {r['test_sr']:.3f}" if r["status"] == "ok" else f"failed: {r['error']}"
             bar.update(1)
             with bar.external_write_mode():
@@ -432,25 +439,33 @@ def main(argv: list[str] | None = None) -> int:
                   seeds_of, device, args.budget_steps, args.threads_per_trial)
     try:
         stored = [finished(t) for t in trials]
-        at_a_time = trials_at_a_time(args.out, study, stored, args.workers // args.threads_per_trial)
+        budget = {"minutes_per_trial": args.budget_minutes or None, "steps_per_trial": args.budget_steps or None,
+                  "clock": "steps" if args.budget_steps else "cpu", "profile": args.profile,
+                  # the trials' own (a configuration may train with another profile: STUDY_PROFILES)
+                  "algorithm": "/".join(sorted({PROFILES[t.profile].algorithm for t in trials})),
+                  "trials_at_a_time": trials_at_a_time(args.out, study, stored, args.workers // args.threads_per_trial),
+                  "threads_per_trial": args.threads_per_trial, "test_episodes_per_snapshot": args.episodes,
+                  "address": args.address, "gpus_per_trial": args.gpus_per_trial}
+
+        def tables(results: list[dict[str, Any]]) -> Path:
+            """The study's tables of ``results`` written (and published): after every trial that
+            ends and at the end, so that a sweep cut short has them of every trial it finished."""
+            path = write_ablations(args.out, study, results, budget, set(args.only) or None)
+            if args.publish is not None:
+                publish(args.out, args.publish)
+            print(f"tables of {len(results)} of {len(trials)} trials written to {path.parent}"
+                  + (f" and {args.publish}" if args.publish is not None else ""), flush=True)
+            return path
+
         results = run_sweep(trials, args.out.absolute(), args.workers, args.address, gpus=args.gpus_per_trial,
-                            stored=stored)
+                            stored=stored, on_result=tables)
     except (ValueError, ConnectionError) as exc:
         return fail(TOOL, exc)
     except KeyboardInterrupt:
-        print(f"{TOOL}: interrupted; finished trials are kept in {args.out}, the same command continues",
-              file=sys.stderr, flush=True)
+        print(f"{TOOL}: interrupted; finished trials are kept in {args.out} (and their tables), the same command "
+              "continues", file=sys.stderr, flush=True)
         return INTERRUPTED
-    budget = {"minutes_per_trial": args.budget_minutes or None, "steps_per_trial": args.budget_steps or None,
-              "clock": "steps" if args.budget_steps else "cpu", "profile": args.profile,
-              # the trials' own (a configuration may train with another profile: STUDY_PROFILES)
-              "algorithm": "/".join(sorted({PROFILES[t.profile].algorithm for t in trials})),
-              "trials_at_a_time": at_a_time, "threads_per_trial": args.threads_per_trial,
-              "test_episodes_per_snapshot": args.episodes, "address": args.address,
-              "gpus_per_trial": args.gpus_per_trial}
-    path = write_ablations(args.out, study, results, budget)
-    if args.publish is not None:
-        print(f"tables and final-snapshot policies copied to {publish(args.out, args.publish)}", flush=True)
+    path = tables(results)
     failed = sum(r["status"] != "ok" for r in results)
     print(f"{len(results)} trials, {failed} failed; table in {path}", flush=True)
     return 0 if failed == 0 else 1

@@ -82,25 +82,35 @@ def paper_range_test_sr(policy_files: list[str], psi_t_range_deg: tuple[float, f
     return float(np.mean(snapshot_success_rates(policy_files, episodes, psi_t_range_deg=tuple(psi_t_range_deg))))
 
 
+def paper_range(result: dict[str, Any]) -> tuple[float, float] | None:
+    """The psi_t range (deg) the paper trained the configuration of a sweep result on, where it
+    is not the full one (:data:`PAPER_PSI_T_RANGES`)."""
+    return PAPER_PSI_T_RANGES.get(result["config"]) if result["study"] == "obs" else None
+
+
+def extras_key(result: dict[str, Any]) -> dict[str, Any]:
+    """What :func:`trial_extras` of a sweep result depends on: its files and mission counts."""
+    trained_on = paper_range(result)
+    return {"policy_files": list(result["policy_files"]), "phase_episodes": result["episodes"],
+            "test_episodes": result["episodes"], "paper_range_deg": list(trained_on) if trained_on else None}
+
+
 def trial_extras(result: dict[str, Any]) -> dict[str, Any]:
     """Two-phase figures of the final snapshot, the curriculum's range and, for the
     configurations of :data:`PAPER_PSI_T_RANGES`, the Test SR over the paper's range, of one
     ``ok`` sweep result, over as many test missions as its Test SR used per snapshot; read from
-    ``extras.json`` beside it when it matches."""
+    ``extras.json`` beside it when it matches (:func:`extras_key`)."""
     run_dir = Path(result["run_dir"])
-    phase_episodes = result["episodes"]
-    files = list(result["policy_files"])
-    paper_range = PAPER_PSI_T_RANGES.get(result["config"]) if result["study"] == "obs" else None
-    key = {"policy_files": files, "phase_episodes": phase_episodes, "test_episodes": result["episodes"],
-           "paper_range_deg": list(paper_range) if paper_range else None}
+    key = extras_key(result)
+    files, trained_on = key["policy_files"], paper_range(result)
     cache = run_dir / EXTRAS_FILE
     if cache.exists():
         stored = json.loads(cache.read_text())
         if stored.get("key") == key:
             return stored
-    extras: dict[str, Any] = {"key": key, "two_phase": two_phase_figures(files[-1], phase_episodes),
+    extras: dict[str, Any] = {"key": key, "two_phase": two_phase_figures(files[-1], key["phase_episodes"]),
                               "curriculum_range_deg": curriculum_range(run_dir),
-                              "test_sr_paper_range": paper_range_test_sr(files, paper_range, result["episodes"])
-                              if paper_range else None}
+                              "test_sr_paper_range": paper_range_test_sr(files, trained_on, result["episodes"])
+                              if trained_on else None}
     cache.write_text(json.dumps(extras, indent=1))
     return extras
