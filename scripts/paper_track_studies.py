@@ -15,15 +15,16 @@ with its own local Ray session), every PPO trial at :data:`STEPS` environment st
    (a SAC checkpoint holds its replay buffer, too large to keep anywhere but the run folder).
    With ``gamma`` it says whether the discount or the algorithm makes the two-phase strategy
    emerge, so it runs before the longer tables.
-4. ``E1_paper_steps``: E1 seeds 1 and 2 again at the paper's 2e8 steps, in ``OUT/paper_steps``
-   (a sweep's ``--out`` holds one budget): what a budget 2.5x larger gives the same seeds. It runs
-   before the tables because it says whether E1 reaches 93 % with more steps, which decides at
-   what budget the tables would mean more.
-5. ``obs``: the other six observation sets, 2 seeds each (E1's trials are reused).
+4. ``obs``: the other six observation sets, 2 seeds each (E1's trials are reused).
    ``obs_third_seeds`` then gives a third seed to each of them whose mean Test SR over seeds lies
    within the spread of another set's (three seeds where two means do not resolve),
    read from ``OUT/ablations.json``; with none, it runs nothing.
-6. ``reward``: Rwd.1-Rwd.4 at xi_edot = 5, 2 seeds each.
+5. ``reward``: Rwd.1-Rwd.4 at xi_edot = 5, 2 seeds each.
+6. ``E1_paper_steps``: E1 seeds 1 and 2 again at the paper's 2e8 steps, in ``OUT/paper_steps``
+   (a sweep's ``--out`` holds one budget): what a budget 2.5x larger gives the same seeds, and so
+   whether E1 reaches 93 % with more steps. It comes last: its trials take ~4 h each, two at a
+   time, longer than a working session, and live only as long as the run folder does, while
+   every 80 M-step trial of the tables ends within one session and is published as it ends.
 
 A finished trial is never run again, so after any stop the same command continues where it
 stopped. With ``--publish DIR`` every step publishes its tables as its trials end (its
@@ -61,11 +62,11 @@ PLAN: dict[str, list[str]] = {
     "gamma": ["--study", "gamma", "--seeds", "2", *PPO_BUDGET],
     "algorithm": ["--study", "algorithm", "--seeds", "1", "--threads-per-trial", "2", "--profile", "paper_track",
                   "--budget-minutes", "180"],
-    "E1_paper_steps": ["--study", "obs", "--only", "E1", "--seeds", "2", "--profile", "paper_track",
-                       "--budget-steps", str(PAPER_STEPS)],
     "obs": OBS,
     "obs_third_seeds": OBS,  # with --seeds-of NAME=3 from the table (third_seed_flags)
     "reward": ["--study", "reward", "--seeds", "2", *PPO_BUDGET],
+    "E1_paper_steps": ["--study", "obs", "--only", "E1", "--seeds", "2", "--profile", "paper_track",
+                       "--budget-steps", str(PAPER_STEPS)],
 }
 SUBFOLDER = {"E1_paper_steps": "paper_steps"}  # steps whose budget differs from the studies': their own --out
 THIRD_SEED = {"obs_third_seeds": "obs"}  # step -> the study whose unresolved configurations get a third seed

@@ -25,24 +25,24 @@ def test_every_step_is_a_sweep_command_the_sweep_accepts(tmp_path):
             assert args.budget_steps == paper_track_studies.STEPS and not args.budget_minutes
     assert list(paper_track_studies.PLAN)[0] == "E1"  # its Test SR decides whether the budget stands
     assert list(paper_track_studies.PLAN)[1:3] == ["gamma", "algorithm"]  # the two-phase question, before the tables
-    assert list(paper_track_studies.PLAN)[3] == "E1_paper_steps"  # whether more steps reach 93 %, before the tables
+    assert list(paper_track_studies.PLAN)[-1] == "E1_paper_steps"  # longer than a session: after the tables
 
 
 def test_dry_run_prints_the_steps_from_the_one_asked_and_writes_nothing(tmp_path, capsys):
     out = tmp_path / "paper"
     assert paper_track_studies.main(["--out", str(out), "--from", "obs", "--dry-run"]) == 0
     lines = capsys.readouterr().out.splitlines()
-    assert [line.split(":")[0] for line in lines] == ["[1/3] obs", "[2/3] obs_third_seeds", "[3/3] reward"]
+    assert [line.split(":")[0] for line in lines] == ["[1/4] obs", "[2/4] obs_third_seeds", "[3/4] reward",
+                                                       "[4/4] E1_paper_steps"]
     assert lines[1].endswith("decided from the table once its study has run")  # obs has not run
-    assert [line.split("--out ")[1] for line in lines if "--out" in line] == [str(out), str(out)]
+    assert [line.split("--out ")[1] for line in lines if "--out" in line] == [str(out), str(out), str(out / "paper_steps")]
     assert paper_track_studies.main(["--out", str(out), "--from", "E1_paper_steps", "--dry-run"]) == 0
     assert capsys.readouterr().out.splitlines()[0].endswith(f"--out {out / 'paper_steps'}")  # its own budget, own folder
     docs = tmp_path / "docs"  # --publish: each step's sweep publishes there, the 2e8 probe in its subfolder
-    assert paper_track_studies.main(["--out", str(out), "--publish", str(docs), "--from", "E1_paper_steps",
-                                     "--dry-run"]) == 0
+    assert paper_track_studies.main(["--out", str(out), "--publish", str(docs), "--from", "reward", "--dry-run"]) == 0
     lines = capsys.readouterr().out.splitlines()
-    assert lines[0].endswith(f"--out {out / 'paper_steps'} --publish {docs / 'paper_steps'}")
-    assert lines[1].endswith(f"--out {out} --publish {docs}")
+    assert lines[0].endswith(f"--out {out} --publish {docs}")
+    assert lines[1].endswith(f"--out {out / 'paper_steps'} --publish {docs / 'paper_steps'}")
     assert not out.exists() and not docs.exists()
 
 
