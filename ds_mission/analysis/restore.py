@@ -38,8 +38,7 @@ from typing import Any
 from ds_mission.analysis.ablation_report import published_file
 from ds_mission.analysis.sweep import RESULT_FILE, STUDIES, Trial, load_study, trial_dir, write_atomically
 from ds_mission.analysis.trial_analysis import EXTRAS_FILE, extras_key
-from ds_mission.exit_codes import ArgumentParser, fail
-from ds_sim.command_line import check_output_dir
+from ds_sim.command_line import ArgumentParser, check_output_dir, fail
 
 TOOL = "python -m ds_mission.restore"
 POLICY = "published.pt"  # a restored trial's one snapshot
