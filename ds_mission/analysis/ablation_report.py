@@ -74,9 +74,6 @@ NOTES = {
 ROW_LISTS = ("seeds", "training_sr", "test_sr", "snapshot_test_sr", "status", "policy_files", "policy_file_test_sr",
              "errors", "t_star_share", "sir", "two_phase", "curriculum_range_deg", "test_sr_paper_range", "steps",
              "cpu_minutes")
-# what must agree for a sweep's --only rows to join a study's earlier table
-SAME_BUDGET = {"minutes_per_trial": None, "steps_per_trial": None, "profile": None, "threads_per_trial": 1,
-               "test_episodes_per_snapshot": None}  # key -> its value where a table predates it
 PUBLISHED_POLICY_BYTES = 1_000_000  # policy files larger than this are not copied into the docs
 PUBLISHED_FILES = {"policies": ".pt", "logs": ".csv"}  # what publish copies of each trial: folder -> suffix
 
@@ -98,13 +95,12 @@ def merge(path: Path, study: str, results: list[dict[str, Any]], budget: dict[st
           extras: list[dict[str, Any] | None] | None = None, replaced: set[str] | None = None) -> dict[str, Any]:
     """``ablations.json`` with this study's results replacing its earlier table: all of it, or with
     ``replaced`` (the configurations a sweep's ``--only`` names) only those rows, where the earlier
-    table has the same budget (:data:`SAME_BUDGET`). ``extras`` (one
+    table has the same budget (:func:`~ds_mission.analysis.emergence.same_budget`). ``extras`` (one
     :func:`~ds_mission.analysis.trial_analysis.trial_extras` per result, None for a failed trial)
     add the two-phase figures, the curriculum's range and the paper-range Test SR."""
     data = json.loads(path.read_text()) if path.exists() else {"budget": {}, "studies": {}}
     earlier = data["studies"].get(study, {})
-    before = data["budget"].get(study, {})
-    if replaced is None or any(before.get(key, default) != budget.get(key, default) for key, default in SAME_BUDGET.items()):
+    if replaced is None or not same_budget(data["budget"].get(study, {}), budget):
         earlier = {}
     kept = [name for name in earlier if name not in (replaced or ())]
     table: dict[str, dict[str, list[Any]]] = {name: earlier[name] for name in kept}

@@ -36,10 +36,16 @@ FIGURE = "two_phase_emergence.png"  # beside report.md
 PAPER_SHARE = "> 96 %"  # the paper's share of trajectories with the two phases (SiR, Methods)
 
 
+# what two studies' ``budget`` entries must share for their trials to have had the same budget:
+# key -> its value where a table predates the key
+SAME_BUDGET = {"minutes_per_trial": None, "steps_per_trial": None, "profile": None, "threads_per_trial": 1,
+               "test_episodes_per_snapshot": 1000}
+
+
 def same_budget(first: dict[str, Any], second: dict[str, Any]) -> bool:
-    """Whether two studies' ``budget`` entries of ``ablations.json`` give their trials the same
-    budget: minutes, steps and profile."""
-    return all(first.get(k) == second.get(k) for k in ("minutes_per_trial", "steps_per_trial", "profile"))
+    """Whether two ``budget`` entries of ``ablations.json`` gave their trials the same budget:
+    minutes, steps, profile, threads and test missions (:data:`SAME_BUDGET`)."""
+    return all(first.get(key, default) == second.get(key, default) for key, default in SAME_BUDGET.items())
 
 
 def t_star_shares(row: dict[str, Any]) -> list[float]:
