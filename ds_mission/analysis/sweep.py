@@ -6,8 +6,9 @@
         [--workers 2] [--threads-per-trial 1] [--address ADDR] [--gpus-per-trial G]
 
 A trial trains ``python -m ds_policy.train --config PROFILE`` with its configuration's
-overrides, ``seed=k``, ``threads=T`` (``--threads-per-trial``, 1 unless told) and ``device=cpu`` (``device=cuda`` with
-``--gpus-per-trial G``: Ray reserves G GPUs, fractions allowed, for the task) into
+overrides, ``seed=k``, ``threads=T`` (``--threads-per-trial``, 1 unless told) and
+``device=cpu`` (``device=cuda`` with ``--gpus-per-trial G``: Ray reserves G GPUs, fractions
+allowed, for the task) into
 ``DIR/<study>/<config>/seed<k>``, for its budget: ``--budget-steps N`` environment steps
 (``total_steps=N``: the paper's protocol, the same learning on any machine) and/or
 ``--budget-minutes M`` of CPU time (``budget_minutes=M budget_clock=cpu``: time a trial waits
@@ -42,7 +43,8 @@ the trials finished so far: a sweep cut short keeps the tables of what it finish
 
 Refused before any trial starts (one line on stderr, exit 2): a count below 1, no budget, a
 budget that is not a finite number > 0, an unknown study, profile, configuration or override, an ``--out`` that
-cannot be written, and ``--gpus-per-trial`` where no node of the cluster has that many GPUs.
+cannot be written, ``--threads-per-trial`` above ``--workers`` on a local Ray, and
+``--gpus-per-trial`` where no node of the cluster has that many GPUs.
 """
 
 from __future__ import annotations
@@ -311,7 +313,8 @@ def run_sweep(trials: list[Trial], out: Path, workers: int, address: str | None,
               on_result: Callable[[list[dict[str, Any]]], None] | None = None) -> list[dict[str, Any]]:
     """Results of every trial (in the order given): stored ones reused (``stored``, each trial's
     :func:`finished` result where the caller read them already), the rest run as Ray tasks of
-    ``trial.threads`` CPUs and ``gpus`` GPUs each, their files in ``out`` (the driver's folder) wherever they ran.
+    ``trial.threads`` CPUs and ``gpus`` GPUs each, their files in ``out`` (the driver's folder)
+    wherever they ran.
     ``ValueError`` (before any trial starts) where no node has ``gpus`` GPUs, or where ``out``
     holds a finished trial of another budget or configuration. ``on_result`` gets the results so
     far (stored ones and those run, in the trials' order) each time a trial ends while others
