@@ -50,6 +50,13 @@ def test_two_trial_sweep_writes_the_table_resumes_and_reports_a_failure(tmp_path
     assert json.loads((out / "ablations.json").read_text())["budget"]["mine"]["trials_at_a_time"] == 2
 
 
+def test_the_final_snapshot_is_the_last_file_whatever_its_digits():
+    from ds_mission.analysis.sweep import snapshot_files
+
+    names = ["snapshot_8310464.pt", "snapshot_9811584.pt", "snapshot_10358720.pt"]  # a SAC trial's 7 and 8 digits
+    assert snapshot_files({"snapshots": [names[0], *names, names[-1]]}) == names
+
+
 def test_seed_counts_per_configuration_and_seed_major_order(tmp_path):
     from ds_mission.analysis.sweep import parse_seeds_of, plan
 

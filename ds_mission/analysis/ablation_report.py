@@ -321,7 +321,7 @@ def report_text(data: dict[str, Any]) -> str:
                   f"Budget: {budget_words(budget)} of `{budget.get('profile')}` "
                   f"({budget.get('algorithm', 'ppo').upper()}) training per trial, "
                   f"{threads} torch thread{'s' if threads != 1 else ''}, "
-                  f"{budget.get('trials_at_a_time')} trials at a time; "
+                  f"{budget.get('trials_at_a_time')} trial{'' if budget.get('trials_at_a_time') == 1 else 's'} at a time; "
                   f"{budget.get('test_episodes_per_snapshot')} test missions per snapshot. "
                   f"Measured per trial: {spent_words(table)}.", "",
                   *([NOTES[study], ""] if study in NOTES else []),

@@ -204,6 +204,13 @@ def failed_result(trial: Trial, error: str) -> dict[str, Any]:
             "snapshot_test_sr": [], "policy_files": []}
 
 
+def snapshot_files(summary: dict[str, Any]) -> list[str]:
+    """The snapshot file names of a run's ``summary.json``, each once, in the order the run wrote
+    them: the final snapshot last (by name, ``snapshot_10358720.pt`` would sort before
+    ``snapshot_8310464.pt``)."""
+    return list(dict.fromkeys(summary["snapshots"]))
+
+
 def train_and_evaluate(trial: Trial, where: Path) -> dict[str, Any]:
     """Train (or continue from ``where/last.ckpt``) and evaluate one trial in the folder ``where``;
     its result (policy files named in the driver's ``run_dir``). Exceptions become a ``failed``
@@ -220,7 +227,7 @@ def train_and_evaluate(trial: Trial, where: Path) -> dict[str, Any]:
         if code != 0:
             raise RuntimeError(f"python -m ds_policy.train {' '.join(argv)} exited with {code}")
         summary = json.loads((where / "summary.json").read_text())
-        files = sorted(dict.fromkeys(summary["snapshots"]))
+        files = snapshot_files(summary)
         rates = snapshot_success_rates([str(where / name) for name in files], trial.episodes)
         result.update(status="ok", training_sr=summary["training_sr"], test_sr=float(np.mean(rates)),
                       snapshot_test_sr=rates, policy_files=[str(Path(trial.run_dir) / f) for f in files],
