@@ -89,16 +89,15 @@ def restore(published: Path, out: Path, progress: Any = print) -> int:
             for index, seed in enumerate(row["seeds"]):
                 trial = restored_trial(out, study, config, seed, data["budget"][study])
                 policy = row["policy_files"][index]
-                if Path(trial.result_path).exists():
+                if trial.result_path.exists():
                     progress(f"{study} {config} seed {seed}: {trial.result_path} exists, kept")
+                    files.append(json.loads(trial.result_path.read_text())["policy_files"])
                 elif row["status"][index] != "ok" or not (policy or "").startswith("policies/"):
                     progress(f"{study} {config} seed {seed}: no published policy ({policy}), left out")
                     files.append([])
-                    continue
                 else:
-                    restore_trial(published, trial, row, index)
+                    files.append(restore_trial(published, trial, row, index)["policy_files"])
                     restored += 1
-                files.append(json.loads(Path(trial.result_path).read_text())["policy_files"])
             row["policy_files"] = files
     if not (out / "ablations.json").exists():
         (out / "ablations.json").write_text(json.dumps(data, indent=1))
