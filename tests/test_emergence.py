@@ -23,11 +23,12 @@ def _row(shares: list[float | None]) -> dict:
     ([0.50, 0.60], [0.20, 0.80], 5.0, "higher, not resolved (within the spreads)"),  # inside the reference's spread
     ([0.10, 0.90], [0.40, 0.50], 5.0, "higher, not resolved (within the spreads)"),  # inside the setting's own
     ([0.70], [0.60], 10.0, "higher"),  # single seeds have no spread
+    ([0.483], [0.40, 0.5665], 0.0, "the same (to 0.1 points)"),  # a difference the table shows as 0.0
 ])
 def test_a_difference_is_resolved_only_beyond_both_spreads(shares, reference, difference, verdict):
     found, words, resolved = compare(shares, reference)
     assert found == pytest.approx(difference) and words == verdict
-    assert resolved is ("not resolved" not in verdict)
+    assert resolved is (verdict in ("higher", "lower"))
 
 
 def test_the_section_compares_each_setting_with_the_configuration_it_changes(tmp_path):

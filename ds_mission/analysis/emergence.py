@@ -56,9 +56,12 @@ def t_star_shares(row: dict[str, Any]) -> list[float]:
 def compare(shares: list[float], reference: list[float]) -> tuple[float, str, bool]:
     """(difference of the means in percentage points, verdict, resolved) of a setting's t* shares
     against its reference's: 'higher' or 'lower', with 'not resolved' where the difference lies
-    within the larger of the two standard deviations (0 for a single seed)."""
+    within the larger of the two standard deviations (0 for a single seed); 'the same' where the
+    means agree to the 0.1 point the table shows."""
     setting, ref = mean_std(shares), mean_std(reference)
     difference = setting["mean"] - ref["mean"]
+    if round(100 * difference, 1) == 0:
+        return 0.0, "the same (to 0.1 points)", False
     direction = "higher" if difference > 0 else "lower"
     resolved = separated(difference, setting["std"], ref["std"])
     return 100 * difference, direction if resolved else f"{direction}, not resolved (within the spreads)", resolved
