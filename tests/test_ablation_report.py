@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from ds_mission.analysis.ablation_report import (merge, ordering_verdict, paper_protocol_test_sr, reference_rows,
-                                                 report_text)
+                                                 report_text, thinned_log)
 from ds_mission.analysis.trial_analysis import curriculum_range, trial_extras, two_phase_figures
 
 SHIPPED_SAC = Path(__file__).resolve().parents[1] / "ds_policy" / "policies" / "sac.pt"
@@ -175,3 +175,17 @@ def test_the_shipped_paper_policy_is_the_median_e1_run(tmp_path):
     (tmp_path / "obs" / "E1" / "seed4" / "final.pt").unlink()
     with pytest.raises(ValueError, match="seed 4's final snapshot is missing"):
         ship.median_run(tmp_path)
+
+
+def test_a_published_log_keeps_its_evaluations_and_last_row_and_thins_the_rest():
+    header = "step,psi_t_low,psi_t_high,eval_success\n"
+    rows = [f"{65536 * (i + 1)},{-20.0 if i > 500 else 80.0},{200.0 if i > 500 else 100.0},"
+            f"{0.9 if i % 150 == 149 else 'nan'}\n" for i in range(1000)]
+    log = (header + "".join(rows)).encode()
+    thinned = thinned_log(log, rows=100)
+    lines = thinned.decode().splitlines(keepends=True)
+    assert lines[0] == header and lines[-1] == rows[-1]  # the last row: the curriculum's range
+    assert set(r for r in rows if ",0.9" in r) <= set(lines)  # every evaluation
+    assert 100 <= len(lines) - 1 <= 110 and set(lines[1:]) <= set(rows)  # lines unchanged
+    assert thinned_log(thinned, rows=100) == thinned  # a restored log is published again as it was
+    assert thinned_log(log[:200], rows=100) == log[:200] and thinned_log(None) is None  # short logs stay whole

@@ -76,6 +76,7 @@ ROW_LISTS = ("seeds", "training_sr", "test_sr", "snapshot_test_sr", "status", "p
              "cpu_minutes")
 PUBLISHED_POLICY_BYTES = 1_000_000  # policy files larger than this are not copied into the docs
 PUBLISHED_FILES = {"policies": ".pt", "logs": ".csv"}  # what publish copies of each trial: folder -> suffix
+PUBLISHED_LOG_ROWS = 300  # a published log keeps about this many of its rows, and every row with an evaluation
 
 
 def _best(means: dict[str, float]) -> str | None:
@@ -360,7 +361,7 @@ def report_text(data: dict[str, Any]) -> str:
 def publish(out: Path, dest: Path, wind_direction_episodes: int = 200) -> Path:
     """Copy the tables (``ablations.json``, ``report.md``, ``curves_*.png``; the emergence figure redrawn) from a sweep's ``out``
     to ``dest`` with each trial's final snapshot policy file (up to ``PUBLISHED_POLICY_BYTES``, replacing the study's earlier ones,
-    as ``policies/<study>/<config>/seed<k>.pt``) and its training log (``log.csv``, as ``logs/<study>/<config>/seed<k>.csv``:
+    as ``policies/<study>/<config>/seed<k>.pt``) and its training log (``log.csv``, :func:`thinned_log`, as ``logs/<study>/<config>/seed<k>.csv``:
     the curves, and what :mod:`ds_mission.analysis.restore` gives back to a lost ``out``); ``policy_files`` in the copied JSON
     then name the published file (or say it was left out for its size). With the observation study's E1
     and G1 policies there, also Fig. S1-2 B (:mod:`ds_mission.analysis.wind_direction_ablation`,
@@ -371,7 +372,7 @@ def publish(out: Path, dest: Path, wind_direction_episodes: int = 200) -> Path:
     for study, table in data["studies"].items():
         sources = {(name, seed): Path(files[-1]) for name, row in table.items()
                    for seed, files in zip(row["seeds"], row["policy_files"]) if files}
-        kept = {key: (path.read_bytes(), _read_or_none(path.parent / "log.csv")) for key, path in sources.items()
+        kept = {key: (path.read_bytes(), thinned_log(_read_or_none(path.parent / "log.csv"))) for key, path in sources.items()
                 if path.stat().st_size <= PUBLISHED_POLICY_BYTES}  # read before the earlier publish goes
         for folder in PUBLISHED_FILES:
             shutil.rmtree(dest / folder / study, ignore_errors=True)  # no file of an earlier publish stays
@@ -414,6 +415,27 @@ def published_file(dest: Path, folder: str, study: str, config: str, seed: int) 
 
 def _read_or_none(path: Path) -> bytes | None:
     return path.read_bytes() if path.exists() else None
+
+
+def thinned_log(content: bytes | None, rows: int = PUBLISHED_LOG_ROWS) -> bytes | None:
+    """A trial's ``log.csv`` as published: the header, the first row of each of ``rows`` equal
+    spans of environment steps, every row with an evaluation (``eval_success``) and the last row
+    (the curriculum's range), each line unchanged. Thinning a thinned log changes nothing."""
+    if content is None:
+        return None
+    lines = content.decode().splitlines(keepends=True)
+    header = next(csv.reader(lines[:1]), [])
+    if len(lines) <= rows + 1 or "step" not in header:
+        return content
+    parsed = list(csv.DictReader(lines))
+    span = max(float(parsed[-1]["step"]) / rows, 1.0)
+    kept, spans = [lines[0]], set()
+    for i, (line, row) in enumerate(zip(lines[1:], parsed)):
+        which = int(float(row["step"]) // span)
+        if which not in spans or row.get("eval_success", "nan") not in ("", "nan") or i == len(parsed) - 1:
+            kept.append(line)
+        spans.add(which)
+    return "".join(kept).encode()
 
 
 def _wind_direction(dest: Path, policies: dict[str, list[Path]], episodes: int) -> list[str]:
