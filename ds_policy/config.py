@@ -422,8 +422,9 @@ def stage_command(root: str, name: str, resume: bool = False) -> list[str]:
 
 # The paper's ablations (Tables 1, 2 and S1): study -> configuration name -> overrides of the
 # study's profile (names as in the paper; ``python -m ds_mission.sweep --study NAME`` runs one).
+# E4_sincos is not the paper's: E4 with its wind angle as sine and cosine (ds_sim.observations).
 STUDIES: dict[str, dict[str, list[str]]] = {
-    "obs": {name: [f"env.observation_set={name}"] for name in ("E1", "E2", "E3", "E4", "G1", "E0", "E0'")},
+    "obs": {name: [f"env.observation_set={name}"] for name in ("E1", "E2", "E3", "E4", "G1", "E0", "E0'", "E4_sincos")},
     # xi_edot = 5 makes the harvest term as large as the progress term (docs/training.md); Rwd.1 at
     # the project's first weight (0.02), where it is nearly Rwd.2, is the observation study's E1
     "reward": {name: [f"env.reward={name}", "env.xi_edot=5"] for name in ("rwd1", "rwd2", "rwd3", "rwd4")},

@@ -8,7 +8,9 @@ OBSERVATION_SETS: dict[str, tuple[str, ...]] = {
     "E1": ("dx_e", "dy_e", "z", "u_x_e", "u_z", "w_x_e", "w_y_e", "sigma"),
     "E2": ("dx_e", "dy_e", "z", "u_x_e", "u_z", "w_x_e", "w_y_e"),
     "E3": ("dx_e", "dy_e", "z", "v_x_e", "v_y_e", "u_z", "w_x_e", "w_y_e", "sigma"),
-    "E4": ("dx_e", "dy_e", "z", "u_x_e", "u_z", "w", "sin_psi_w_e", "cos_psi_w_e", "sigma"),
+    "E4": ("dx_e", "dy_e", "z", "u_x_e", "u_z", "w", "psi_w_e", "sigma"),  # the paper's polar wind: one angle
+    # not the paper's: E4 with the wind's angle as its sine and cosine (no jump where it wraps at 180 deg)
+    "E4_sincos": ("dx_e", "dy_e", "z", "u_x_e", "u_z", "w", "sin_psi_w_e", "cos_psi_w_e", "sigma"),
     "G1": ("dx_g", "dy_g", "z", "u_x_g", "u_y_g", "u_z", "w_x_g", "w_y_g", "sigma"),
     "E0": ("dx_e", "dy_e", "z", "u_x_e", "u_z"),
     "E0'": ("dx_e", "dy_e", "z", "w_x_e", "w_y_e"),
@@ -19,5 +21,5 @@ FEATURE_UNITS: dict[str, str] = {
     "u_x_e": "m/s", "u_z": "m/s", "u_x_g": "m/s", "u_y_g": "m/s",
     "v_x_e": "m/s", "v_y_e": "m/s",
     "w_x_e": "m/s", "w_y_e": "m/s", "w_x_g": "m/s", "w_y_g": "m/s", "w": "m/s",
-    "sin_psi_w_e": "1", "cos_psi_w_e": "1", "sigma": "1/s",
+    "psi_w_e": "rad", "sin_psi_w_e": "1", "cos_psi_w_e": "1", "sigma": "1/s",
 }

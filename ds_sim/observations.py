@@ -6,6 +6,10 @@ the left wing (psi + 90 deg) and shares the vertical axis z. A horizontal vector
 the Earth frame has egocentric components a_x,e = a_x cos psi + a_y sin psi and
 a_y,e = -a_x sin psi + a_y cos psi.
 
+Polar wind: E4 (the paper's) gives the wind's direction from the heading, psi_w_e = psi_w - psi,
+as one angle wrapped to [-pi, pi) (it jumps by 2 pi where a tailwind turns past 180 deg);
+``E4_sincos`` (not the paper's) gives it as sin psi_w_e and cos psi_w_e, with no such jump.
+
 Scaling (stored in every checkpoint and policy file): each raw feature is divided by its scale,
 then the vector is clipped to +-obs_clip (10). The result is the paper's *normalised
 observation* o_t: observation noise (Methods, "Generalization setup", o~_t = o_t + xi with
@@ -22,8 +26,8 @@ own running normaliser (PPO, a learned input layer inside the exported module). 
   policy sees the same numbers for the same situation whatever the mission's d_t.
 - ``"reference"`` (``ppo.pt``'s and ``sac.pt``'s, and the env's default: ``EnvConfig()`` is the
   paper's test distribution): displacements by d_t, altitude by 5 m, speeds and wind by
-  v_c, shear by sigma_ref = 20 / (4 * 0.55) 1/s (the largest shear of the training range), angle
-  encodings by 1. Vertical airspeed and shear then have magnitudes ~0.15-0.25, so sigma = 0.1 is
+  v_c, shear by sigma_ref = 20 / (4 * 0.55) 1/s (the largest shear of the training range), sines
+  and cosines by 1, the angle psi_w_e by pi. Vertical airspeed and shear then have magnitudes ~0.15-0.25, so sigma = 0.1 is
   40-65 % of theirs.
 
 A policy flies only in an env of its own scaling: ``gym.make("DynamicSoaring-v0",
@@ -50,6 +54,7 @@ MAGNITUDE_SCALES: dict[str, float] = {
     "u_x_e": 16.0, "u_x_g": 16.0, "u_y_g": 16.0, "v_x_e": 16.0, "v_y_e": 16.0,  # m/s
     "u_z": 2.0,  # m/s
     "w_x_e": 5.0, "w_y_e": 5.0, "w_x_g": 5.0, "w_y_g": 5.0, "w": 5.0,  # m/s
+    "psi_w_e": np.pi,  # rad: the wrapped angle over pi lies in [-1, 1)
     "sin_psi_w_e": 1.0, "cos_psi_w_e": 1.0,
     "sigma": 2.0,  # 1/s
 }
@@ -87,7 +92,7 @@ def observation_spec(config: EnvConfig) -> ObservationSpec:
         scales = tuple(MAGNITUDE_SCALES[f] for f in features)
     else:
         d_t, v_c = config.resolved_target_distance, config.glider.v_c
-        scale_of = {"m": d_t, "m/s": v_c, "1/s": SHEAR_SCALE, "1": 1.0}
+        scale_of = {"m": d_t, "m/s": v_c, "1/s": SHEAR_SCALE, "1": 1.0, "rad": np.pi}
         scales = tuple(ALTITUDE_SCALE if f == "z" else scale_of[FEATURE_UNITS[f]] for f in features)
     return ObservationSpec(config.observation_set, features, scales, config.obs_clip, config.obs_scaling)
 
@@ -135,6 +140,8 @@ def raw_features(
             out[name] = wind.wy
         elif name == "w":
             out[name] = np.sqrt(wind.wx * wind.wx + wind.wy * wind.wy)
+        elif name == "psi_w_e":  # the wind's direction from the heading, wrapped to [-pi, pi)
+            out[name] = np.mod(np.arctan2(wind.wy, wind.wx) - state[2] + np.pi, 2 * np.pi) - np.pi
         elif name in ("sin_psi_w_e", "cos_psi_w_e"):
             angle = np.arctan2(wind.wy, wind.wx) - state[2]
             out[name] = np.sin(angle) if name.startswith("sin") else np.cos(angle)

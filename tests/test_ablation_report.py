@@ -189,3 +189,17 @@ def test_a_published_log_keeps_its_evaluations_and_last_row_and_thins_the_rest()
     assert 100 <= len(lines) - 1 <= 110 and set(lines[1:]) <= set(rows)  # lines unchanged
     assert thinned_log(thinned, rows=100) == thinned  # a restored log is published again as it was
     assert thinned_log(log[:200], rows=100) == log[:200] and thinned_log(None) is None  # short logs stay whole
+
+
+def test_the_best_of_the_papers_sets_is_judged_among_the_papers_sets_only():
+    data = json.loads((Path(__file__).parents[1] / "docs/results/ablations/ablations.json").read_text())
+    obs = data["studies"]["obs"]
+    obs["E4_sincos"] = {**obs["E1"], "test_sr": [0.999] * len(obs["E1"]["seeds"])}  # ours, above every paper set
+    obs["E4"] = {**obs["E1"], "test_sr": [0.5] * len(obs["E1"]["seeds"])}
+    text = report_text(data)
+    rival = max((name for name in obs if name not in ("E1", "E4_sincos")), key=lambda n: np.mean(obs[n]["test_sr"]))
+    assert (("- E1 is the best observation set: holds" in text) is
+            bool(np.mean(obs["E1"]["test_sr"]) > np.mean(obs[rival]["test_sr"])))
+    assert "against E4_sincos" not in text.split("- E1 is the best observation set")[1].splitlines()[0]
+    assert "(E4 worse than E4_sincos): holds" in text
+    assert f"| E4_sincos | {len(obs['E1']['seeds'])} | " in text  # a row of its own, with no paper column

@@ -132,6 +132,18 @@ def test_observation_sizes_and_frames(obs_set):
         assert np.abs(base - turned).max() > 0.05  # geocentric: not
 
 
+@pytest.mark.parametrize("psi_deg", [-89.0, -91.0, 0.0, 120.0])  # a tailwind at psi = -90 deg: E4's wrap
+def test_polar_wind_is_one_wrapped_angle_in_E4_and_its_sine_and_cosine_in_E4_sincos(psi_deg):
+    scene = _scene(90.0, 0.0)
+    scene["state"]["psi"] = math.radians(psi_deg)
+    angle = (math.radians(90.0 - psi_deg) + math.pi) % (2 * math.pi) - math.pi  # psi_w - psi in [-pi, pi)
+    polar, _ = gym.make(ENV, observation_set="E4").reset(seed=0, options=scene)
+    sincos, _ = gym.make(ENV, observation_set="E4_sincos").reset(seed=0, options=scene)
+    assert polar[6] == pytest.approx(angle / math.pi, abs=1e-6)
+    assert sincos[6:8] == pytest.approx([math.sin(angle), math.cos(angle)], abs=1e-6)
+    np.testing.assert_allclose(np.delete(sincos, [6, 7]), np.delete(polar, 6), atol=1e-6)  # the rest: the same
+
+
 def test_observation_scaling_is_documented_and_applied():
     env = gym.make(ENV)
     obs, info = env.reset(seed=0, options=_scene(90.0, 0.0))

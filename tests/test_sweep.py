@@ -62,14 +62,14 @@ def test_seed_counts_per_configuration_and_seed_major_order(tmp_path):
 
     _, configs = load_study("obs")
     trials = plan("obs", configs, 2, "ppo", 5, 10, tmp_path, parse_seeds_of(["E1=3", "E0'=3"], configs))
-    assert len(trials) == 7 * 2 + 2 and [t.seed for t in trials[:7]] == [1] * 7
+    assert len(trials) == 8 * 2 + 2 and [t.seed for t in trials[:8]] == [1] * 8
     assert sorted((t.config, t.seed) for t in trials if t.seed == 3) == [("E0'", 3), ("E1", 3)]
     assert all(t.overrides == tuple(configs[t.config][1]) for t in trials)
 
 
 def test_studies_and_bad_study_files(tmp_path, capsys):
     name, configs = load_study("obs")
-    assert name == "obs" and set(configs) == {"E1", "E2", "E3", "E4", "G1", "E0", "E0'"}
+    assert name == "obs" and set(configs) == {"E1", "E2", "E3", "E4", "G1", "E0", "E0'", "E4_sincos"}
     assert set(load_study("arch")[1]) >= {"512x512x512", "512x512", "256x256x256"}
     bad = tmp_path / "bad.yaml"
     bad.write_text("- {overrides: [seed=1]}\n")

@@ -37,12 +37,15 @@ PAPER: dict[str, dict[str, tuple[str, str]]] = {
              "256x256x256": ("68.2 +- 10.4", "62.4 +- 4.9"), "512x512x512/1024x1024x1024": ("91.8 +- 3.3", "95.8 +- 2.7")},
 }
 # The paper's orderings: (study, statement, kind, names): "best" (names[0] has the highest mean
-# Test SR), "worse" (names[0] below names[1]) or "below" (names[0] under the threshold names[1]).
+# Test SR of the paper's configurations), "worse" (names[0] below names[1]) or "below" (names[0]
+# under the threshold names[1]).
 ORDERINGS: list[tuple[str, str, str, tuple[Any, ...]]] = [
     ("obs", "E1 is the best observation set", "best", ("E1",)),
     ("obs", "E0' (no airspeed) fails (Test SR < 10 %)", "below", ("E0'", 0.10)),
     ("obs", "polar E4 is worse than E1", "worse", ("E4", "E1")),
     ("obs", "geocentric G1 is worse than E1", "worse", ("G1", "E1")),
+    ("obs", "not the paper's: E4's wind angle hurts as one wrapped angle, not as its sine and cosine "
+            "(E4 worse than E4_sincos)", "worse", ("E4", "E4_sincos")),
     ("reward", "Rwd.3 (energy only) fails (Test SR well below Rwd.1: < 70 %)", "below", ("rwd3", 0.70)),
     ("reward", "Rwd.1 is the best reward", "best", ("rwd1",)),
     ("arch", "512x512x512 is the best network", "best", ("512x512x512",)),
@@ -55,7 +58,10 @@ PAPER_TWO_PHASE = ("> 96 %", "> 96 %", "DS < TG", "> 0", "< 0", "DS > 0 (~10^3 J
 # What a reader of each table must know beside the budget.
 NOTES = {
     "obs": "Every configuration is the profile with `env.observation_set` set; the reward is Rwd.1 at the "
-           "project's weights (xi_edot = 0.02, xi_v = 0.05), the network 128x128.",
+           "project's weights (xi_edot = 0.02, xi_v = 0.05), the network 128x128. E4 is the paper's polar wind "
+           "(w, psi_w_e): the wind's direction from the heading as one angle, wrapped to [-180, 180) deg and "
+           "divided by 180 deg. E4_sincos (not the paper's, so no paper column) gives that angle as its sine "
+           "and cosine: the same information without the jump where the angle wraps.",
     "reward": "Every configuration sets `env.reward` and `env.xi_edot=5`: at the project's xi_edot = 0.02 the "
               "harvest term of Rwd.1 is ~1/270 of the progress term on real flights (`python scripts/reward_terms.py`, "
               "docs/training.md), so Rwd.1 would be nearly Rwd.2; at 5 both matter about equally. Rwd.1 at "
@@ -351,7 +357,8 @@ def report_text(data: dict[str, Any]) -> str:
             paper = PAPER[study][name]
             lines.append(f"| {name} | 0 (not run) | - | {paper[0]} | - | - | {paper[1]} | - |"
                          + (" - |" if paper_range else "") + " - |")
-        orderings = [f"- {statement}: {ordering_verdict(kind, names, stats)}"
+        paper_stats = {name: found for name, found in stats.items() if name in PAPER.get(study, {})}
+        orderings = [f"- {statement}: {ordering_verdict(kind, names, paper_stats if kind == 'best' else stats)}"
                      for s, statement, kind, names in ORDERINGS if s == study]
         lines += ["", "The paper's orderings at this budget:", "", *orderings] if orderings else []
         lines += ["", *two_phase_lines(table), *cited_file_lines(own), f"![training curves](curves_{study}.png)", ""]
