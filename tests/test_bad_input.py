@@ -242,6 +242,9 @@ ROWS = [
     Row("evaluate --out read-only", evaluate.main,
         lambda w: ["--policy", "default", "--suite", "test", "--episodes", "10", "--out", str(w / "ro" / "o")],
         CANNOT_RUN, "cannot be written", ro_folder),
+    Row("evaluate --policy whose observation set changed", evaluate.main,  # the sin/cos E4, now E4_sincos
+        lambda w: ["--policy", str(ROOT / "docs/results/ablations_5min/policies/obs/E4/seed1.pt"), "--suite", "test",
+                   "--episodes", "10", "--out", str(w / "o")], CANNOT_RUN, "was trained on E4 (9 inputs"),
     Row("evaluate --out a file", evaluate.main,
         lambda w: ["--policy", "default", "--suite", "test", "--episodes", "10", "--out", str(w / "file")],
         CANNOT_RUN, "is a file", a_file),

@@ -22,7 +22,7 @@ from dataclasses import replace
 from pathlib import Path
 
 from ds_mission.analysis.config import SUITES, EvaluationSettings
-from ds_mission.analysis.evaluation import resolve_policy
+from ds_mission.analysis.evaluation import evaluation_config, resolve_policy
 from ds_mission.analysis.ray_runtime import command_workers
 from ds_mission.analysis.report import write_report
 from ds_mission.analysis.suites import SUITE_FUNCTIONS, SuiteRun
@@ -78,6 +78,8 @@ def main(argv: list[str] | None = None) -> int:
     try:
         check_output_dir(args.out)
         policies = [resolve_policy(p, settings.torch_threads) for p in policy_files(args.policy)]
+        for policy in policies:
+            evaluation_config(policy)  # each fits the environment it is evaluated in, before any work
     except (PolicyFileError, ValueError) as exc:
         return fail(PROG, exc)
     suites = list(SUITES) if args.suite == "all" else [args.suite]
