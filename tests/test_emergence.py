@@ -35,7 +35,8 @@ def test_the_section_compares_each_setting_with_the_configuration_it_changes(tmp
     steps = {"steps_per_trial": 80_000_000, "minutes_per_trial": None, "profile": "paper_track"}
     data = {"budget": {"obs": steps, "gamma": steps, "reward": steps,
                        "algorithm": {"steps_per_trial": None, "minutes_per_trial": 180, "profile": "paper_track"}},
-            "studies": {"obs": {"E1": _row([0.2, 0.6, 0.4]), "E4": _row([0.30, None, 0.34])},
+            "studies": {"obs": {"E1": _row([0.2, 0.6, 0.4]), "E4": _row([0.30, None, 0.34]),
+                                "E0": {**_row([0.93]), "curriculum_range_deg": [[50.0, 130.0]]}},
                         "gamma": {"0.995 constant": _row([0.90, 0.95])},
                         "algorithm": {"sac": _row([0.5, 0.3])},
                         "reward": {"rwd1": _row([0.5, 0.6]), "rwd3": _row([None, None])}}}
@@ -46,7 +47,9 @@ def test_the_section_compares_each_setting_with_the_configuration_it_changes(tmp
     assert any(line.startswith("| algorithm | sac |") and "(the two studies have different budgets)" in line
                for line in lines)
     assert not any("rwd3" in line for line in lines)  # no two-phase figures: no row
-    assert "Resolved at this budget: discount (0.995 constant: higher than E1 by 52.5 points)." in lines
+    assert "| observation set | E0 | 93.0 | 93.0 | E1 | 40.0 +- 20.0 | +53.0 | 0.500 | higher (its curriculum " \
+           "reached [50, 130] deg only: a share over other missions, not comparable one to one) |" in lines
+    assert "Resolved at this budget: discount (0.995 constant: higher than E1 by 52.5 points)." in lines  # not E0
     assert "## What makes the two-phase strategy emerge" in report_text(data)
     assert emergence_figure(data, tmp_path / "f.png").stat().st_size > 10_000  # drawn
 

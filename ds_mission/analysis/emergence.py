@@ -90,18 +90,33 @@ def comparisons(data: dict[str, Any]) -> list[dict[str, Any]]:
             if (study, name) == (ref_study, ref_name) or not shares or not reference:
                 continue
             found.append({"factor": factor, "setting": name, "shares": shares, "reference": ref_name,
-                          "reference_shares": reference,
+                          "reference_shares": reference, "narrow_range": narrow_range(row),
                           "same_budget": same_budget(budgets.get(study, {}), budgets.get(ref_study, {}))})
     return found
+
+
+def narrow_range(row: dict[str, Any]) -> str | None:
+    """The psi_t ranges (deg) a configuration's curricula reached where one of them falls short of
+    the test missions' 0-180 deg, as the report writes them; None where each covers them."""
+    ranges = [r for r in row.get("curriculum_range_deg", []) if r]
+    if all(lo <= 0.0 and hi >= 180.0 for lo, hi in ranges):
+        return None
+    return ", ".join(sorted({f"[{lo:.0f}, {hi:.0f}]" for lo, hi in ranges}))
 
 
 def emergence_lines(data: dict[str, Any]) -> list[str]:
     """The report's section on what makes the two-phase strategy emerge: one table row per
     :func:`comparisons` entry, the settings whose difference is resolved and the figure
-    (:data:`FIGURE`, drawn by :func:`emergence_figure`). Empty while there is no comparison."""
+    (:data:`FIGURE`, drawn by :func:`emergence_figure`). Empty while there is no comparison. A
+    setting whose curriculum fell short of 0-180 deg (:func:`narrow_range`) is never counted as
+    resolved: its successful flights are another mix of missions."""
     rows, resolved = [], []
     for c in comparisons(data):
         difference, verdict, is_resolved = compare(c["shares"], c["reference_shares"])
+        if c["narrow_range"]:  # its successful flights are the missions inside its range: another mix
+            verdict += (f" (its curriculum reached {c['narrow_range']} deg only: a share over other missions, "
+                        "not comparable one to one)")
+            is_resolved = False
         rows.append(f"| {c['factor']} | {c['setting']} | {', '.join(f'{100 * s:.1f}' for s in c['shares'])} | "
                     f"{_percent(c['shares'])} | {c['reference']} | {_percent(c['reference_shares'])} | "
                     f"{difference:+.1f} | {rank_p(c['shares'], c['reference_shares']):.3f} | "
