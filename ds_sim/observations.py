@@ -7,7 +7,7 @@ the Earth frame has egocentric components a_x,e = a_x cos psi + a_y sin psi and
 a_y,e = -a_x sin psi + a_y cos psi.
 
 Polar wind: E4 (the paper's) gives the wind's direction from the heading, psi_w_e = psi_w - psi,
-as one angle wrapped to [-pi, pi) (it jumps by 2 pi where a tailwind turns past 180 deg);
+as one angle wrapped to [-pi, pi) (it jumps by 2 pi in a headwind, psi_w_e = 180 deg);
 ``E4_sincos`` (not the paper's) gives it as sin psi_w_e and cos psi_w_e, with no such jump.
 
 Scaling (stored in every checkpoint and policy file): each raw feature is divided by its scale,
@@ -27,8 +27,8 @@ own running normaliser (PPO, a learned input layer inside the exported module). 
 - ``"reference"`` (``ppo.pt``'s and ``sac.pt``'s, and the env's default: ``EnvConfig()`` is the
   paper's test distribution): displacements by d_t, altitude by 5 m, speeds and wind by
   v_c, shear by sigma_ref = 20 / (4 * 0.55) 1/s (the largest shear of the training range), sines
-  and cosines by 1, the angle psi_w_e by pi. Vertical airspeed and shear then have magnitudes ~0.15-0.25, so sigma = 0.1 is
-  40-65 % of theirs.
+  and cosines by 1, the angle psi_w_e by pi. Vertical airspeed and shear then have magnitudes
+  ~0.15-0.25, so sigma = 0.1 is 40-65 % of theirs.
 
 A policy flies only in an env of its own scaling: ``gym.make("DynamicSoaring-v0",
 **policy.env_kwargs())`` builds it, and ``ds_policy.policy_file.check_fits`` refuses any other.
@@ -97,6 +97,12 @@ def observation_spec(config: EnvConfig) -> ObservationSpec:
     return ObservationSpec(config.observation_set, features, scales, config.obs_clip, config.obs_scaling)
 
 
+def wind_angle_e(wind: WindSample, state: np.ndarray) -> np.ndarray:
+    """psi_w_e = psi_w - psi (rad, not wrapped): the wind's direction from the heading, for a batch
+    (``state`` of shape (6, B))."""
+    return np.arctan2(wind.wy, wind.wx) - state[2]
+
+
 def raw_features(
     state: np.ndarray, kin: Kinematics, wind: WindSample, target_x: np.ndarray, target_y: np.ndarray,
     names: tuple[str, ...],
@@ -140,10 +146,10 @@ def raw_features(
             out[name] = wind.wy
         elif name == "w":
             out[name] = np.sqrt(wind.wx * wind.wx + wind.wy * wind.wy)
-        elif name == "psi_w_e":  # the wind's direction from the heading, wrapped to [-pi, pi)
-            out[name] = np.mod(np.arctan2(wind.wy, wind.wx) - state[2] + np.pi, 2 * np.pi) - np.pi
+        elif name == "psi_w_e":  # wrapped to [-pi, pi)
+            out[name] = np.mod(wind_angle_e(wind, state) + np.pi, 2 * np.pi) - np.pi
         elif name in ("sin_psi_w_e", "cos_psi_w_e"):
-            angle = np.arctan2(wind.wy, wind.wx) - state[2]
+            angle = wind_angle_e(wind, state)
             out[name] = np.sin(angle) if name.startswith("sin") else np.cos(angle)
         elif name == "sigma":
             out[name] = wind.shear

@@ -132,7 +132,7 @@ def test_observation_sizes_and_frames(obs_set):
         assert np.abs(base - turned).max() > 0.05  # geocentric: not
 
 
-@pytest.mark.parametrize("psi_deg", [-89.0, -91.0, 0.0, 120.0])  # a tailwind at psi = -90 deg: E4's wrap
+@pytest.mark.parametrize("psi_deg", [-89.0, -91.0, 0.0, 120.0])  # a headwind at psi = -90 deg: E4's wrap
 def test_polar_wind_is_one_wrapped_angle_in_E4_and_its_sine_and_cosine_in_E4_sincos(psi_deg):
     scene = _scene(90.0, 0.0)
     scene["state"]["psi"] = math.radians(psi_deg)
