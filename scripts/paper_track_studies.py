@@ -22,15 +22,18 @@ with its own local Ray session), every PPO trial at :data:`STEPS` environment st
 5. ``reward``: Rwd.1-Rwd.4 at xi_edot = 5, 2 seeds each.
 6. ``E1_paper_steps``: E1 seeds 1 and 2 again at the paper's 2e8 steps, in ``OUT/paper_steps``
    (a sweep's ``--out`` holds one budget): what a budget 2.5x larger gives the same seeds, and so
-   whether E1 reaches 93 % with more steps. It comes last: its trials take ~4 h each, two at a
-   time, longer than a working session, and live only as long as the run folder does, while
-   every 80 M-step trial of the tables ends within one session and is published as it ends.
+   whether E1 reaches 93 % with more steps. It comes last: its trials take ~2-4 h each, longer
+   than most of a working session, while every 80 M-step trial of the tables ends within one
+   session and is published as it ends. ``--from E1_paper_steps --workers 1`` beside
+   ``--from obs --workers 1`` runs it on one core beside the tables.
 
 A finished trial is never run again, so after any stop the same command continues where it
 stopped. With ``--publish DIR`` every step publishes its tables as its trials end (its
 ``--publish``, in ``DIR`` or the step's subfolder of it), and a step first gives ``--out`` back
-the trials published there that it lacks (:mod:`ds_mission.analysis.restore`): on a new
-machine, where ``--out`` was lost, the same command goes on from the published tables.
+the trials published there that it lacks (:mod:`ds_mission.analysis.restore`), and the
+unfinished trials its sweeps stashed there (:mod:`ds_mission.analysis.unfinished`, every 20 min):
+on a new machine, where ``--out`` was lost, the same command goes on from the published tables
+and from the stashed checkpoints.
 ``--from STEP`` starts at a later step. The run stops at the first step whose sweep
 fails (a failed trial, or input it refuses) with that sweep's exit code. ``--dry-run`` prints
 the commands and runs nothing. The architecture study is not a step: at equal steps its larger
@@ -46,8 +49,9 @@ from pathlib import Path
 
 from ds_mission.analysis.restore import restore
 from ds_mission.analysis.statistics import mean_std, separated
-from ds_mission.analysis.sweep import RESULT_FILE, trial_dir
+from ds_mission.analysis.trial_folder import RESULT_FILE, trial_dir
 from ds_mission.analysis.sweep import main as sweep_main
+from ds_mission.analysis.unfinished import FOLDER as UNFINISHED
 from ds_mission.exit_codes import CANNOT_RUN, INTERRUPTED, ArgumentParser, fail
 from ds_sim.command_line import check_output_dir, positive_int
 
@@ -121,10 +125,12 @@ def main(argv: list[str] | None = None) -> int:
     for number, step in enumerate(steps, 1):
         out = args.out / SUBFOLDER.get(step, "")
         published = args.publish / SUBFOLDER.get(step, "") if args.publish is not None else None
-        if published is not None and (published / "ablations.json").exists() and not args.dry_run:
+        if published is not None and not args.dry_run and any(
+                (published / name).exists() for name in ("ablations.json", UNFINISHED)):
             count = restore(published, out.absolute(), progress=lambda line: None)
             if count:
-                print(f"[{number}/{len(steps)}] {step}: {count} trials restored from {published} into {out}", flush=True)
+                print(f"[{number}/{len(steps)}] {step}: {count} trials given back from {published} into {out} "
+                      "(finished, or stashed unfinished)", flush=True)
         extra: list[str] | None = []
         if step in THIRD_SEED:
             extra = third_seed_flags(args.out, THIRD_SEED[step])

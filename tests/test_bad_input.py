@@ -344,7 +344,7 @@ ROWS = [
         CANNOT_RUN, "--publish", lambda w: (a_study(w), a_file(w))),
     # python -m ds_mission.restore: the published folder, the sweep's folder
     Row("restore --published without ablations.json", restore.main, lambda w: ["--published", str(w), "--out",
-        str(w / "s")], CANNOT_RUN, "no ablations.json there"),
+        str(w / "s")], CANNOT_RUN, "no ablations.json and no unfinished/ there"),
     Row("restore --out under a file", restore.main, lambda w: ["--published", str(w / "docs"), "--out",
         str(w / "file" / "s")], CANNOT_RUN, "is a file", lambda w: (a_file(w), a_published_table(w))),
     # scripts/paper_track_studies.py: the folder, the step

@@ -20,10 +20,13 @@ folder there holds no ``result.json``:
 
 and ``--out/ablations.json``, where there is none, as published with each row's files naming the
 restored copies. The sweep's own command then skips those trials and keeps them in its tables.
+It also gives back the unfinished trials that a sweep stashed in ``--published/unfinished``
+(:mod:`ds_mission.analysis.unfinished`), each where its folder in ``--out`` is not as far on:
+the sweep's command continues them from their checkpoints.
 A trial that ``--out`` still holds is never touched; one without a published policy, and every
 study that is not a built-in one, is left out and named. Refused, before anything is written
-(exit 2, one line): a ``--published`` without ``ablations.json``, an ``--out`` that cannot be
-written.
+(exit 2, one line): a ``--published`` with neither ``ablations.json`` nor ``unfinished/``, an
+``--out`` that cannot be written.
 """
 
 from __future__ import annotations
@@ -36,8 +39,11 @@ from pathlib import Path
 from typing import Any
 
 from ds_mission.analysis.ablation_report import published_file
-from ds_mission.analysis.sweep import RESULT_FILE, STUDIES, Trial, load_study, trial_dir, write_atomically
+from ds_mission.analysis.sweep import STUDIES, Trial, load_study
+from ds_mission.analysis.trial_folder import RESULT_FILE, trial_dir, write_atomically
 from ds_mission.analysis.trial_analysis import EXTRAS_FILE, extras_key
+from ds_mission.analysis.unfinished import FOLDER as UNFINISHED
+from ds_mission.analysis.unfinished import unstash
 from ds_sim.command_line import ArgumentParser, check_output_dir, fail
 
 TOOL = "python -m ds_mission.restore"
@@ -76,10 +82,13 @@ def restore_trial(published: Path, trial: Trial, row: dict[str, Any], index: int
 
 
 def restore(published: Path, out: Path, progress: Any = print) -> int:
-    """Restore every finished published trial that ``out`` lacks (module docstring); how many."""
-    data = json.loads((published / "ablations.json").read_text())
+    """Restore every finished published trial that ``out`` lacks and every stashed unfinished one
+    further on than its folder there (module docstring); how many."""
     out.mkdir(parents=True, exist_ok=True)
-    restored = 0
+    restored = unstash(published, out, progress)
+    if not (published / "ablations.json").exists():
+        return restored
+    data = json.loads((published / "ablations.json").read_text())
     for study, table in data["studies"].items():
         if study not in STUDIES:
             progress(f"{study}: not a built-in study, left out")
@@ -110,8 +119,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--out", type=Path, required=True, help="the sweep's --out to give the trials back to")
     args = parser.parse_args(argv)
     try:
-        if not (args.published / "ablations.json").is_file():
-            raise ValueError(f"--published {args.published}: no ablations.json there")
+        if not ((args.published / "ablations.json").is_file() or (args.published / UNFINISHED).is_dir()):
+            raise ValueError(f"--published {args.published}: no ablations.json and no {UNFINISHED}/ there")
         check_output_dir(args.out)
     except ValueError as exc:
         return fail(TOOL, exc)

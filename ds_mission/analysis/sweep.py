@@ -22,8 +22,9 @@ Training SR (last quarter, :mod:`ds_policy.run`). It writes ``result.json`` next
 Storage, with or without a shared folder (docs/cluster.md): the driver writes a marker file with
 a fresh token into ``DIR``. A node that sees it (the driver's own, or one mounting the same
 shared folder) trains in place. Any other node trains in a node-local scratch folder and sends
-the trial's files back through Ray (:data:`RETURNED_FILES` and the snapshots; not ``best.pt``,
-``final.pt`` or ``tb/``); the driver writes them, ``result.json`` last. A cut-short trial
+the trial's files back through Ray (:data:`~ds_mission.analysis.trial_folder.RETURNED_FILES`
+and the snapshots; not ``best.pt``, ``final.pt`` or ``tb/``); the driver writes them,
+``result.json`` last. A cut-short trial
 continued there gets the driver's copies of those files (``last.ckpt`` first of all) through Ray.
 
 Resumable: a trial with a ``result.json`` of status ``ok`` is skipped; one with a ``last.ckpt``
@@ -39,7 +40,11 @@ terminal. ``FILE`` is a JSON or YAML list of ``{"name": ..., "overrides": [...],
 each trial's final snapshot policy (small files only) and training log to ``DIR`` (the
 repository's ``docs/results/ablations``). Both are written again each time a trial ends, with
 the trials finished so far: a sweep cut short keeps the tables of what it finished, and
-``python -m ds_mission.restore`` gives a lost ``DIR`` back its published trials.
+``python -m ds_mission.restore`` gives a lost ``DIR`` back its published trials. With
+``--publish``, the unfinished trials' checkpoints, logs and snapshots are also copied there
+(``unfinished/``) every :data:`STASH_EVERY_S` seconds, after each trial that ends and when the
+sweep is interrupted, so that restore can give a new machine a running trial to continue
+(:mod:`ds_mission.analysis.unfinished`).
 
 Refused before any trial starts (one line on stderr, exit 2): a count below 1, no budget, a
 budget that is not a finite number > 0, an unknown study, profile, configuration or override, an ``--out`` that
@@ -68,15 +73,15 @@ from tqdm import tqdm
 
 from ds_mission.analysis.ray_runtime import ray_session
 from ds_mission.analysis.trial_analysis import snapshot_success_rates
+from ds_mission.analysis.trial_folder import CHECKPOINT, RESULT_FILE, trial_dir, trial_files, write_atomically
+from ds_mission.analysis.unfinished import stash
 from ds_policy.config import PROFILES, STUDIES, STUDY_PROFILES, apply_overrides
 from ds_policy.train import main as train_main
 from ds_sim.command_line import INTERRUPTED, ArgumentParser, check_output_dir, fail, one_line, positive_float, \
     positive_int
 
 TOOL = "python -m ds_mission.sweep"
-RESULT_FILE = "result.json"
-CHECKPOINT = "last.ckpt"
-RETURNED_FILES = ("config.json", "log.csv", "summary.json", CHECKPOINT)  # and the snapshots: what travels between nodes
+STASH_EVERY_S = 1200.0  # with --publish: unfinished trials copied there this often (ds_mission.analysis.unfinished)
 
 
 @dataclass(frozen=True)
@@ -160,10 +165,6 @@ def load_study(spec: str) -> tuple[str, dict[str, tuple[str | None, list[str]]]]
         configs[entry["name"]] = (profile, overrides)
     return path.stem, configs
 
-
-def trial_dir(out: Path, study: str, config: str, seed: int) -> Path:
-    """The run folder of one (configuration, seed) of a study under a sweep's ``out``."""
-    return out / study / config.replace("/", "-") / f"seed{seed}"
 
 
 def plan(study: str, configs: dict[str, tuple[str | None, list[str]]], seeds: int, profile: str,
@@ -261,20 +262,6 @@ def run_trial(trial: Trial, folder: DriverFolder | None = None, resume: list[Any
     return result
 
 
-def trial_files(folder: Path) -> dict[str, bytes]:
-    """Name -> bytes of the trial files in ``folder`` that travel between nodes: those of
-    :data:`RETURNED_FILES` that exist and the snapshots."""
-    names = [*RETURNED_FILES, *sorted(p.name for p in folder.glob("snapshot_*.pt"))]
-    return {name: (folder / name).read_bytes() for name in names if (folder / name).exists()}
-
-
-def write_atomically(path: Path, data: bytes) -> None:
-    """``path`` holds ``data`` or what it held before, never a part (a sweep killed while writing)."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(path.name + ".part")
-    tmp.write_bytes(data)
-    tmp.replace(path)
-
 
 def store(trial: Trial, result: dict[str, Any]) -> dict[str, Any]:
     """On the driver: the files a remote trial sent back written into its ``run_dir``,
@@ -317,7 +304,8 @@ def check_gpus(ray: Any, gpus: float) -> None:
 
 def run_sweep(trials: list[Trial], out: Path, workers: int, address: str | None, progress: Any = print,
               gpus: float = 0.0, stored: list[dict[str, Any] | None] | None = None,
-              on_result: Callable[[list[dict[str, Any]]], None] | None = None) -> list[dict[str, Any]]:
+              on_result: Callable[[list[dict[str, Any]]], None] | None = None,
+              on_wait: Callable[[], None] | None = None, wait_s: float = STASH_EVERY_S) -> list[dict[str, Any]]:
     """Results of every trial (in the order given): stored ones reused (``stored``, each trial's
     :func:`finished` result where the caller read them already), the rest run as Ray tasks of
     ``trial.threads`` CPUs and ``gpus`` GPUs each, their files in ``out`` (the driver's folder)
@@ -325,7 +313,7 @@ def run_sweep(trials: list[Trial], out: Path, workers: int, address: str | None,
     ``ValueError`` (before any trial starts) where no node has ``gpus`` GPUs, or where ``out``
     holds a finished trial of another budget or configuration. ``on_result`` gets the results so
     far (stored ones and those run, in the trials' order) each time a trial ends while others
-    still run."""
+    still run; ``on_wait`` is called each ``wait_s`` seconds in which none ends."""
     results: list[dict[str, Any] | None] = list(stored) if stored is not None else [finished(t) for t in trials]
     todo = [i for i, r in enumerate(results) if r is None]
     progress(f"{len(trials)} trials: {len(trials) - len(todo)} done before, {len(todo)} to run")
@@ -344,7 +332,10 @@ def run_sweep(trials: list[Trial], out: Path, workers: int, address: str | None,
         started = time.perf_counter()
         bar = tqdm(total=len(todo), desc="trials", unit="trial", file=sys.stderr, disable=not sys.stderr.isatty())
         while pending:
-            ready, _ = ray.wait(list(pending), num_returns=1)
+            ready, _ = ray.wait(list(pending), num_returns=1, timeout=wait_s if on_wait is not None else None)
+            if not ready:
+                on_wait()  # type: ignore[misc]
+                continue
             i = pending.pop(ready[0])
             try:
                 results[i] = r = store(trials[i], ray.get(ready[0]))
@@ -447,6 +438,13 @@ def main(argv: list[str] | None = None) -> int:
     # mounted there)
     trials = plan(study, configs, args.seeds, args.profile, args.budget_minutes, args.episodes, args.out.absolute(),
                   seeds_of, device, args.budget_steps, args.threads_per_trial)
+
+    def stash_unfinished() -> None:
+        """The running trials' checkpoints copied to ``--publish`` (:mod:`ds_mission.analysis.unfinished`)."""
+        if args.publish is not None:
+            for name in stash(args.out, args.publish):
+                print(f"{name}: its checkpoint stashed in {args.publish}", flush=True)
+
     try:
         stored = [finished(t) for t in trials]
         budget = {"minutes_per_trial": args.budget_minutes or None, "steps_per_trial": args.budget_steps or None,
@@ -463,15 +461,18 @@ def main(argv: list[str] | None = None) -> int:
             path = write_ablations(args.out, study, results, budget, set(args.only) or None)
             if args.publish is not None:
                 publish(args.out, args.publish)
+                stash_unfinished()
             print(f"tables of {len(results)} of {len(trials)} trials written to {path.parent}"
                   + (f" and {args.publish}" if args.publish is not None else ""), flush=True)
             return path
 
         results = run_sweep(trials, args.out.absolute(), args.workers, args.address, gpus=args.gpus_per_trial,
-                            stored=stored, on_result=tables)
+                            stored=stored, on_result=tables,
+                            on_wait=stash_unfinished if args.publish is not None else None)
     except (ValueError, ConnectionError) as exc:
         return fail(TOOL, exc)
     except KeyboardInterrupt:
+        stash_unfinished()
         print(f"{TOOL}: interrupted; finished trials are kept in {args.out} (and their tables), the same command "
               "continues", file=sys.stderr, flush=True)
         return INTERRUPTED
