@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from ds_mission.analysis.ablation_report import (merge, ordering_verdict, paper_protocol_test_sr, reference_rows,
-                                                 report_text, thinned_log)
+                                                 report_text, snapshot_lines, thinned_log)
 from ds_mission.analysis.trial_analysis import curriculum_range, trial_extras, two_phase_figures
 
 SHIPPED_SAC = Path(__file__).resolve().parents[1] / "ds_policy" / "policies" / "sac.pt"
@@ -203,3 +203,13 @@ def test_the_best_of_the_papers_sets_is_judged_among_the_papers_sets_only():
     assert "against E4_sincos" not in text.split("- E1 is the best observation set")[1].splitlines()[0]
     assert "(E4 worse than E4_sincos): holds" in text
     assert f"| E4_sincos | {len(obs['E1']['seeds'])} | " in text  # a row of its own, with no paper column
+
+
+def test_the_late_snapshots_table_gives_each_snapshots_mean_and_the_change_over_them():
+    table = {"A": {"snapshot_test_sr": [[0.80, 0.82, 0.84, 0.86, 0.90], [0.90, 0.90, 0.90, 0.90, 0.90]]},
+             "B": {"snapshot_test_sr": [None]}}  # a failed trial: no snapshots, no row
+    lines = snapshot_lines(table)
+    assert "| configuration | seeds | 80 % | 85 % | 90 % | 95 % | 100 % | last - first |" in lines
+    assert "| A | 2 | 85.0 +- 7.1 | 86.0 +- 5.7 | 87.0 +- 4.2 | 88.0 +- 2.8 | 90.0 +- 0.0 | +5.0 |" in lines
+    assert not any(line.startswith("| B ") for line in lines)
+    assert snapshot_lines({"A": {"snapshot_test_sr": [[0.9]]}}) == []  # one snapshot: no change to show

@@ -23,6 +23,7 @@ from ds_mission.analysis import wind_direction_ablation  # noqa: E402
 from ds_mission.analysis.emergence import FIGURE, emergence_figure, emergence_lines, same_budget  # noqa: E402
 from ds_mission.analysis.statistics import separated  # noqa: E402
 from ds_mission.analysis.trial_analysis import trial_extras  # noqa: E402
+from ds_policy.config import TrainConfig  # noqa: E402
 
 # The paper's (Training SR, Test SR) in %, mean and std over five seeds; None where it gives none.
 PAPER: dict[str, dict[str, tuple[str, str]]] = {
@@ -263,6 +264,31 @@ def cited_file_lines(table: dict[str, dict[str, Any]]) -> list[str]:
     return lines + [""]
 
 
+def snapshot_lines(table: dict[str, dict[str, Any]]) -> list[str]:
+    """Each configuration's Test SR at each of its late snapshots, mean +- std over seeds, and
+    the change from the first to the last: whether the runs were still improving where the
+    budget ended (labelled by the trainer's default ``snapshot_fractions`` where a row has that
+    many snapshots)."""
+    counts = {len(snaps) for row in table.values() for snaps in row.get("snapshot_test_sr", []) if snaps}
+    if len(counts) != 1 or (count := counts.pop()) < 2:
+        return []
+    fractions = TrainConfig().snapshot_fractions
+    labels = [f"{100 * f:g} %" for f in fractions] if len(fractions) == count else [f"snapshot {k}" for k in
+                                                                                     range(1, count + 1)]
+    lines = ["Test SR of each late snapshot (1000 test missions each; mean +- std over seeds), by the share of the "
+             "run at which it was taken, and the change from the first to the last (points, mean over seeds): "
+             "whether the runs were still learning where the budget ended.", "",
+             "| configuration | seeds | " + " | ".join(labels) + " | last - first |", "|---|---|" + "---|" * (count + 1)]
+    for name, row in table.items():
+        snaps = [s for s in row.get("snapshot_test_sr", []) if s and len(s) == count]
+        if not snaps:
+            continue
+        change = 100 * float(np.mean([s[-1] - s[0] for s in snaps]))
+        lines.append(f"| {name} | {len(snaps)} | " + " | ".join(_mean_std([s[k] for s in snaps]) for k in range(count))
+                     + f" | {change:+.1f} |")
+    return lines + [""]
+
+
 def reference_rows(study: str, data: dict[str, Any]) -> dict[str, dict[str, Any]]:
     """Rows another study holds that belong in this study's table: the gamma study's switch row
     is the observation study's E1 when both ran at the same budget and profile."""
@@ -361,7 +387,8 @@ def report_text(data: dict[str, Any]) -> str:
         orderings = [f"- {statement}: {ordering_verdict(kind, names, paper_stats if kind == 'best' else stats)}"
                      for s, statement, kind, names in ORDERINGS if s == study]
         lines += ["", "The paper's orderings at this budget:", "", *orderings] if orderings else []
-        lines += ["", *two_phase_lines(table), *cited_file_lines(own), f"![training curves](curves_{study}.png)", ""]
+        lines += ["", *two_phase_lines(table), *cited_file_lines(own), *snapshot_lines(own),
+                  f"![training curves](curves_{study}.png)", ""]
     return "\n".join(lines + emergence_lines(data))
 
 
