@@ -47,10 +47,11 @@ import json
 import sys
 from pathlib import Path
 
+from ds_mission.analysis.ablation_report import LONGER_BUDGET_FOLDER
 from ds_mission.analysis.restore import restore
 from ds_mission.analysis.statistics import mean_std, separated
-from ds_mission.analysis.trial_folder import RESULT_FILE, trial_dir
 from ds_mission.analysis.sweep import main as sweep_main
+from ds_mission.analysis.trial_folder import RESULT_FILE, trial_dir
 from ds_mission.analysis.unfinished import FOLDER as UNFINISHED
 from ds_mission.exit_codes import CANNOT_RUN, INTERRUPTED, ArgumentParser, fail
 from ds_sim.command_line import check_output_dir, positive_int
@@ -72,7 +73,7 @@ PLAN: dict[str, list[str]] = {
     "E1_paper_steps": ["--study", "obs", "--only", "E1", "--seeds", "2", "--profile", "paper_track",
                        "--budget-steps", str(PAPER_STEPS)],
 }
-SUBFOLDER = {"E1_paper_steps": "paper_steps"}  # steps whose budget differs from the studies': their own --out
+SUBFOLDER = {"E1_paper_steps": LONGER_BUDGET_FOLDER}  # steps whose budget differs from the studies': their own --out
 THIRD_SEED = {"obs_third_seeds": "obs"}  # step -> the study whose unresolved configurations get a third seed
 
 

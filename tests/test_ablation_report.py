@@ -8,8 +8,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from ds_mission.analysis.ablation_report import (merge, ordering_verdict, paper_protocol_test_sr, reference_rows,
-                                                 report_text, snapshot_lines, thinned_log)
+from ds_mission.analysis.ablation_report import (longer_budget_lines, merge, ordering_verdict, paper_protocol_test_sr,
+                                                 reference_rows, report_text, snapshot_lines, thinned_log)
 from ds_mission.analysis.trial_analysis import curriculum_range, trial_extras, two_phase_figures
 
 SHIPPED_SAC = Path(__file__).resolve().parents[1] / "ds_policy" / "policies" / "sac.pt"
@@ -213,3 +213,19 @@ def test_the_late_snapshots_table_gives_each_snapshots_mean_and_the_change_over_
     assert "| A | 2 | 85.0 +- 7.1 | 86.0 +- 5.7 | 87.0 +- 4.2 | 88.0 +- 2.8 | 90.0 +- 0.0 | +5.0 |" in lines
     assert not any(line.startswith("| B ") for line in lines)
     assert snapshot_lines({"A": {"snapshot_test_sr": [[0.9]]}}) == []  # one snapshot: no change to show
+
+
+def test_the_longer_budget_section_pairs_each_seed_with_its_shorter_run():
+    def tables(steps, test_sr, snapshots):
+        row = {"seeds": [1, 2], "test_sr": test_sr, "snapshot_test_sr": snapshots}
+        return {"budget": {"obs": {"steps_per_trial": steps}}, "studies": {"obs": {"E1": row}}}
+
+    short = tables(80_000_000, [0.893, 0.960], [[0.89, 0.915], [0.95, 0.965]])
+    longer = tables(200_000_000, [0.95, None], [[0.94, 0.955], None])  # seed 2 still running
+    lines = longer_budget_lines(short, longer)
+    assert lines[0] == "## The observation study at 200 M steps"
+    assert "| E1 | 1 | 89.3 (91.5) | 95.0 (95.5) | +5.7 |" in lines and not any("| E1 | 2 |" in ln for ln in lines)
+    assert "- E1 at 200 M steps over 1 seed: 95.0 %, which reaches 93 % (the same seeds at 80 M: 89.3 %)." in lines
+    below = tables(200_000_000, [0.91, 0.92], [[0.9, 0.91], [0.9, 0.92]])
+    assert any("91.5 %, which does not reach 93 %" in line for line in longer_budget_lines(short, below))
+    assert longer_budget_lines(short, tables(200_000_000, [None, None], [None, None])) == []

@@ -84,6 +84,8 @@ ROW_LISTS = ("seeds", "training_sr", "test_sr", "snapshot_test_sr", "status", "p
 PUBLISHED_POLICY_BYTES = 1_000_000  # policy files larger than this are not copied into the docs
 PUBLISHED_FILES = {"policies": ".pt", "logs": ".csv"}  # what publish copies of each trial: folder -> suffix
 PUBLISHED_LOG_ROWS = 300  # a published log keeps about this many of its rows, and every row with an evaluation
+LONGER_BUDGET_FOLDER = "paper_steps"  # under a published folder: the observation study again at the paper's steps
+E1_BAR = 0.93  # the Test SR that E1's mean over seeds has to reach (issue 20)
 
 
 def _best(means: dict[str, float]) -> str | None:
@@ -289,6 +291,44 @@ def snapshot_lines(table: dict[str, dict[str, Any]]) -> list[str]:
     return lines + [""]
 
 
+def longer_budget_lines(data: dict[str, Any], longer: dict[str, Any], bar: float = E1_BAR) -> list[str]:
+    """The observation study's configurations that ``longer`` (the tables of the same study at
+    a larger step budget, in :data:`LONGER_BUDGET_FOLDER`) holds, seed by seed beside their runs
+    in ``data``, and whether their mean over those seeds reaches ``bar``."""
+    ours, theirs = data["studies"].get("obs", {}), longer["studies"].get("obs", {})
+    steps = data["budget"].get("obs", {}).get("steps_per_trial"), longer["budget"].get("obs", {}).get("steps_per_trial")
+    if not theirs or not all(steps):
+        return []
+    short, long = (f"{n / 1e6:g} M" for n in steps)
+    rows, verdicts = [], []
+    for name, row in theirs.items():
+        pairs = []
+        for seed, sr, snaps in zip(row["seeds"], row["test_sr"], row["snapshot_test_sr"]):
+            index = ours[name]["seeds"].index(seed) if name in ours and seed in ours[name]["seeds"] else None
+            if sr is None or index is None or ours[name]["test_sr"][index] is None:
+                continue
+            before, last = ours[name]["test_sr"][index], ours[name]["snapshot_test_sr"][index][-1]
+            pairs.append((before, sr))
+            rows.append(f"| {name} | {seed} | {100 * before:.1f} ({100 * last:.1f}) | {100 * sr:.1f} "
+                        f"({100 * snaps[-1]:.1f}) | {100 * (sr - before):+.1f} |")
+        if pairs:
+            before, after = (100 * float(np.mean(values)) for values in zip(*pairs))
+            rows.append(f"| {name}, mean | {len(pairs)} seed{'s' if len(pairs) > 1 else ''} | {before:.1f} | "
+                        f"{after:.1f} | {after - before:+.1f} |")
+            verdicts.append(f"- {name} at {long} steps over {len(pairs)} seed{'s' if len(pairs) > 1 else ''}: "
+                            f"{after:.1f} %, which {'reaches' if after >= 100 * bar else 'does not reach'} "
+                            f"{100 * bar:g} % (the same seeds at {short}: {before:.1f} %).")
+    if not rows:
+        return []
+    return [f"## The observation study at {long} steps", "",
+            f"The same configurations and seeds at {long} environment steps (`{LONGER_BUDGET_FOLDER}/`: its own "
+            f"tables and curves; step `E1_paper_steps` of `python scripts/paper_track_studies.py`) beside their "
+            f"{short}-step runs above: whether a larger budget lifts E1 to {100 * bar:g} %. Test SR: each seed's "
+            "5-snapshot mean, its last snapshot in brackets.", "",
+            f"| configuration | seed | Test SR at {short} | Test SR at {long} | change (points) |", "|---|---|---|---|---|",
+            *rows, "", *verdicts, ""]
+
+
 def reference_rows(study: str, data: dict[str, Any]) -> dict[str, dict[str, Any]]:
     """Rows another study holds that belong in this study's table: the gamma study's switch row
     is the observation study's E1 when both ran at the same budget and profile."""
@@ -434,6 +474,9 @@ def publish(out: Path, dest: Path, wind_direction_episodes: int = 200) -> Path:
                 for name in wind_direction_ablation.CONFIGS if name in obs}
     if policies and all(policies.values()):
         text += "\n" + "\n".join(_wind_direction(dest, policies, wind_direction_episodes))
+    longer = dest / LONGER_BUDGET_FOLDER / "ablations.json"
+    if longer.exists():
+        text += "\n" + "\n".join(longer_budget_lines(data, json.loads(longer.read_text())))
     (dest / "report.md").write_text(text)
     emergence_figure(data, dest / FIGURE)
     for figure in out.glob("curves_*.png"):
