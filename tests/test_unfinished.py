@@ -103,3 +103,13 @@ def test_a_stashed_trial_continues_on_a_new_machine_and_ends_as_one_run(tmp_path
     assert not (tmp_path / "docs" / FOLDER).exists()  # finished: its stash dropped
     table = json.loads((tmp_path / "docs" / "ablations.json").read_text())["studies"]["study"]["E1"]
     assert table["status"] == ["ok"] and table["steps"] == [8192]
+
+
+def test_a_trial_too_large_to_commit_is_named_and_not_stashed(tmp_path, monkeypatch):
+    from ds_mission.analysis import unfinished
+
+    monkeypatch.setattr(unfinished, "STASH_MAX_BYTES", 100)  # a SAC checkpoint, with its replay buffer
+    (_trial(tmp_path / "out", 100) / "last.ckpt").write_bytes(b"x" * 200)
+    said = []
+    assert stash(tmp_path / "out", tmp_path / "published", progress=said.append) == []
+    assert said == ["obs/E1/seed1: not stashed (0.0 MB, more than 0.0001 MB)"] and not (tmp_path / "published").exists()

@@ -6,8 +6,10 @@ A trial that takes longer than a working session (the paper track's 2e8-step E1 
 copies every unfinished trial of ``out`` (a ``last.ckpt`` and no ``result.json`` of status ok)
 into ``dest/unfinished/<study>/<config>/seed<k>/``: the files it needs to continue
 (:data:`~ds_mission.analysis.trial_folder.RETURNED_FILES`, the whole ``log.csv`` among them, and its
-snapshots; 1-3 MB for a PPO trial of the paper track), the checkpoint last, where it is newer
-(by step) than the copy there; and it drops the copy of every trial that has finished since.
+snapshots; 1-3 MB for a PPO trial of the paper track, and no trial larger than
+:data:`STASH_MAX_BYTES`: a SAC checkpoint holds its replay buffer), the checkpoint last, where it
+is newer (by step) than the copy there; and it drops the copy of every trial that has finished
+since.
 :func:`unstash` writes the copies back into the trials' folders of ``out`` where a folder holds
 no finished result and no checkpoint as far on; the sweep's own command then continues each
 from its ``last.ckpt`` (``--resume``), having lost only the steps since the stashed checkpoint.
@@ -31,6 +33,7 @@ import torch
 from ds_mission.analysis.trial_folder import CHECKPOINT, RESULT_FILE, trial_files, write_atomically
 
 FOLDER = "unfinished"  # under a --publish folder
+STASH_MAX_BYTES = 20_000_000  # larger trials (a SAC checkpoint holds its replay buffer) are not stashed
 
 
 def trial_folders(root: Path) -> list[Path]:
@@ -64,16 +67,20 @@ def _replace_files(folder: Path, files: dict[str, bytes]) -> None:
         write_atomically(folder / name, data)
 
 
-def stash(out: Path, dest: Path) -> list[str]:
+def stash(out: Path, dest: Path, progress: Any = print) -> list[str]:
     """Copy each unfinished trial of ``out`` that is further on than its copy into
     ``dest/unfinished``, and drop the copies of trials finished in ``out``; the trials copied
-    (``study/config/seed<k>``)."""
+    (``study/config/seed<k>``). A trial whose files exceed :data:`STASH_MAX_BYTES` is named and
+    left out."""
     copied = []
     for folder in trial_folders(out):
         name = folder.relative_to(out)
         target = dest / FOLDER / name
         if finished_folder(folder):
             shutil.rmtree(target, ignore_errors=True)
+            continue
+        if (size := sum(path.stat().st_size for path in folder.glob("*") if path.is_file())) > STASH_MAX_BYTES:
+            progress(f"{name}: not stashed ({size / 1e6:.1f} MB, more than {STASH_MAX_BYTES / 1e6:g} MB)")
             continue
         files = trial_files(folder)  # read at once: the trainer replaces last.ckpt atomically
         if checkpoint_step(files.get(CHECKPOINT)) > checkpoint_step(_checkpoint(target)):
