@@ -42,8 +42,7 @@ from ds_mission.analysis.ablation_report import published_file
 from ds_mission.analysis.sweep import STUDIES, Trial, load_study
 from ds_mission.analysis.trial_folder import RESULT_FILE, trial_dir, write_atomically
 from ds_mission.analysis.trial_analysis import EXTRAS_FILE, extras_key
-from ds_mission.analysis.unfinished import FOLDER as UNFINISHED
-from ds_mission.analysis.unfinished import unstash
+from ds_mission.analysis.unfinished import FOLDER as UNFINISHED, unstash
 from ds_sim.command_line import ArgumentParser, check_output_dir, fail
 
 TOOL = "python -m ds_mission.restore"

@@ -166,7 +166,6 @@ def load_study(spec: str) -> tuple[str, dict[str, tuple[str | None, list[str]]]]
     return path.stem, configs
 
 
-
 def plan(study: str, configs: dict[str, tuple[str | None, list[str]]], seeds: int, profile: str,
          budget_minutes: float, episodes: int, out: Path, seeds_of: dict[str, int] | None = None,
          device: str = "cpu", budget_steps: int = 0, threads: int = 1) -> list[Trial]:
@@ -260,7 +259,6 @@ def run_trial(trial: Trial, folder: DriverFolder | None = None, resume: list[Any
         result = {**train_and_evaluate(trial, where), "outputs": "sent to the driver"}
         result["files"] = trial_files(where)
     return result
-
 
 
 def store(trial: Trial, result: dict[str, Any]) -> dict[str, Any]:
