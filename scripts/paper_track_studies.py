@@ -20,9 +20,10 @@ with its own local Ray session), every PPO trial at :data:`STEPS` environment st
    within the spread of another set's (three seeds where two means do not resolve),
    read from ``OUT/ablations.json``; with none, it runs nothing.
 5. ``reward``: Rwd.1-Rwd.4 at xi_edot = 5, 2 seeds each.
-6. ``E1_paper_steps``: E1 seeds 1 and 2 again at the paper's 2e8 steps, in ``OUT/paper_steps``
-   (a sweep's ``--out`` holds one budget): what a budget 2.5x larger gives the same seeds, and so
-   whether E1 reaches 93 % with more steps. It comes last: its trials take ~2-4 h each, longer
+6. ``E1_paper_steps``: E1 seeds 1-5 again at the paper's 2e8 steps, in ``OUT/paper_steps``
+   (a sweep's ``--out`` holds one budget): at 80 M steps E1 stays below the issue's 93 % over
+   seeds (90.6 %), and the first seed at 2e8 steps scores 97.5 % against 89.3 % at 80 M, so the
+   paper's budget is the one where E1 learns; five seeds say whether it holds. It comes last: its trials take ~2-4 h each, longer
    than most of a working session, while every 80 M-step trial of the tables ends within one
    session and is published as it ends. ``--from E1_paper_steps --workers 1`` beside
    ``--from obs --workers 1`` runs it on one core beside the tables.
@@ -70,7 +71,7 @@ PLAN: dict[str, list[str]] = {
     "obs": OBS,
     "obs_third_seeds": OBS,  # with --seeds-of NAME=3 from the table (third_seed_flags)
     "reward": ["--study", "reward", "--seeds", "2", *PPO_BUDGET],
-    "E1_paper_steps": ["--study", "obs", "--only", "E1", "--seeds", "2", "--profile", "paper_track",
+    "E1_paper_steps": ["--study", "obs", "--only", "E1", "--seeds", "5", "--profile", "paper_track",
                        "--budget-steps", str(PAPER_STEPS)],
 }
 SUBFOLDER = {"E1_paper_steps": LONGER_BUDGET_FOLDER}  # steps whose budget differs from the studies': their own --out
