@@ -4,29 +4,35 @@
         [--from STEP] [--dry-run]
 
 Each step is one ``python -m ds_mission.sweep`` into the same ``--out`` (run in this process,
-with its own local Ray session), every PPO trial at :data:`STEPS` environment steps of the
-``paper_track`` profile:
+with its own local Ray session). The PPO trials train the ``paper_track`` profile at one of two
+budgets, :data:`STEPS` (80 M) environment steps or the paper's :data:`PAPER_STEPS` (2e8, in
+``OUT/paper_steps``: a sweep's ``--out`` holds one budget). At 80 M steps E1 stays below the
+issue's 93 % (90.6 % over six seeds), so the studies run again at 2e8 steps, where E1's first
+seed scores 97.5 %:
 
-1. ``E1``: the observation study's reference set, 6 seeds (the issue asks for 5; the sixth fills
-   the second core that an odd count leaves idle). Its Test SR says whether the budget stands.
+1. ``E1``: the observation study's reference set at 80 M steps, 6 seeds (the issue asks for 5;
+   the sixth fills the second core that an odd count leaves idle). Its Test SR says whether the
+   budget stands.
 2. ``gamma``: the paper's constant 0.995 (its other row, the switch to 0.999, is E1).
 3. ``algorithm``: SAC (``paper_track_sac``), one seed at 180 CPU-minutes on both cores
    (``--threads-per-trial 2``): ~1.5 h of wall time, so that it ends within one working session
    (a SAC checkpoint holds its replay buffer, too large to keep anywhere but the run folder).
    With ``gamma`` it says whether the discount or the algorithm makes the two-phase strategy
    emerge, so it runs before the longer tables.
-4. ``obs``: the other six observation sets, 2 seeds each (E1's trials are reused).
-   ``obs_third_seeds`` then gives a third seed to each of them whose mean Test SR over seeds lies
-   within the spread of another set's (three seeds where two means do not resolve),
-   read from ``OUT/ablations.json``; with none, it runs nothing.
-5. ``reward``: Rwd.1-Rwd.4 at xi_edot = 5, 2 seeds each.
-6. ``E1_paper_steps``: E1 seeds 1-5 again at the paper's 2e8 steps, in ``OUT/paper_steps``
-   (a sweep's ``--out`` holds one budget): at 80 M steps E1 stays below the issue's 93 % over
-   seeds (90.6 %), and the first seed at 2e8 steps scores 97.5 % against 89.3 % at 80 M, so the
-   paper's budget is the one where E1 learns; five seeds say whether it holds. It comes last: its trials take ~2-4 h each, longer
-   than most of a working session, while every 80 M-step trial of the tables ends within one
-   session and is published as it ends. ``--from E1_paper_steps --workers 1`` beside
-   ``--from obs --workers 1`` runs it on one core beside the tables.
+4. ``E1_paper_steps``: E1 seeds 1-5 at 2e8 steps: whether E1 reaches 93 % over five seeds at
+   the paper's budget.
+5. ``obs_paper_steps``: the other seven observation sets at 2e8 steps, 2 seeds each (E1's five
+   reused); ``obs_paper_steps_third_seeds`` then gives a third seed to each of them whose mean
+   Test SR over seeds lies within the spread of another set's (three seeds where two means do
+   not resolve), read from that folder's ``ablations.json``; with none, it runs nothing.
+6. ``reward_paper_steps`` (Rwd.1-Rwd.4 at xi_edot = 5) and ``gamma_paper_steps``, 2 seeds each
+   at 2e8 steps.
+7. ``obs``, ``obs_third_seeds`` and ``reward``: the same studies at 80 M steps, where the 80 M
+   tables are not complete yet; they come last because at that budget E1 stays below 93 %.
+
+Every 2e8-step trial takes ~2.2-2.6 h of one core here, longer than most of a working session:
+such trials cross machines as stashed checkpoints (below). ``--workers 1`` in two processes
+runs two steps side by side, one trial each.
 
 A finished trial is never run again, so after any stop the same command continues where it
 stopped. With ``--publish DIR`` every step publishes its tables as its trials end (its
@@ -61,21 +67,28 @@ TOOL = "python scripts/paper_track_studies.py"
 STEPS = 80_000_000  # environment steps per PPO trial (docs/training.md: why steps, why 80 M)
 PAPER_STEPS = 200_000_000  # the paper's training steps
 E1_SEEDS = 6
+E1_SEEDS_AT_PAPER_STEPS = 5
 PPO_BUDGET = ["--profile", "paper_track", "--budget-steps", str(STEPS)]
+PAPER_BUDGET = ["--profile", "paper_track", "--budget-steps", str(PAPER_STEPS)]
 OBS = ["--study", "obs", "--seeds", "2", "--seeds-of", f"E1={E1_SEEDS}", *PPO_BUDGET]  # every set; E1's seeds reused
+OBS_AT_PAPER_STEPS = ["--study", "obs", "--seeds", "2", "--seeds-of", f"E1={E1_SEEDS_AT_PAPER_STEPS}", *PAPER_BUDGET]
 PLAN: dict[str, list[str]] = {
     "E1": ["--study", "obs", "--only", "E1", "--seeds", str(E1_SEEDS), *PPO_BUDGET],
     "gamma": ["--study", "gamma", "--seeds", "2", *PPO_BUDGET],
     "algorithm": ["--study", "algorithm", "--seeds", "1", "--threads-per-trial", "2", "--profile", "paper_track",
                   "--budget-minutes", "180"],
+    "E1_paper_steps": ["--study", "obs", "--only", "E1", "--seeds", str(E1_SEEDS_AT_PAPER_STEPS), *PAPER_BUDGET],
+    "obs_paper_steps": OBS_AT_PAPER_STEPS,
+    "obs_paper_steps_third_seeds": OBS_AT_PAPER_STEPS,  # with --seeds-of NAME=3 from the table (third_seed_flags)
+    "reward_paper_steps": ["--study", "reward", "--seeds", "2", *PAPER_BUDGET],
+    "gamma_paper_steps": ["--study", "gamma", "--seeds", "2", *PAPER_BUDGET],
     "obs": OBS,
-    "obs_third_seeds": OBS,  # with --seeds-of NAME=3 from the table (third_seed_flags)
+    "obs_third_seeds": OBS,
     "reward": ["--study", "reward", "--seeds", "2", *PPO_BUDGET],
-    "E1_paper_steps": ["--study", "obs", "--only", "E1", "--seeds", "5", "--profile", "paper_track",
-                       "--budget-steps", str(PAPER_STEPS)],
 }
-SUBFOLDER = {"E1_paper_steps": LONGER_BUDGET_FOLDER}  # steps whose budget differs from the studies': their own --out
-THIRD_SEED = {"obs_third_seeds": "obs"}  # step -> the study whose unresolved configurations get a third seed
+# steps whose budget differs from the first studies': their own --out (and --publish) subfolder
+SUBFOLDER = {step: LONGER_BUDGET_FOLDER for step in PLAN if "paper_steps" in step}
+THIRD_SEED = {"obs_third_seeds": "obs", "obs_paper_steps_third_seeds": "obs"}  # step -> the study whose unresolved configurations get a third seed
 
 
 def unresolved(table: dict[str, dict], seeds: int = 3) -> list[str]:
@@ -135,12 +148,12 @@ def main(argv: list[str] | None = None) -> int:
                       "(finished, or stashed unfinished)", flush=True)
         extra: list[str] | None = []
         if step in THIRD_SEED:
-            extra = third_seed_flags(args.out, THIRD_SEED[step])
+            extra = third_seed_flags(out, THIRD_SEED[step])
             if not extra:
                 print(f"[{number}/{len(steps)}] {step}: " + ("decided from the table once its study has run"
                       if extra is None else "every mean resolves against the others; nothing to run"), flush=True)
                 if extra is None and not args.dry_run:
-                    return fail(TOOL, ValueError(f"{args.out / 'ablations.json'} holds no {THIRD_SEED[step]} study"))
+                    return fail(TOOL, ValueError(f"{out / 'ablations.json'} holds no {THIRD_SEED[step]} study"))
                 continue
         sweep_argv = [*PLAN[step], *extra, "--workers", str(args.workers), "--out", str(out),
                       *(["--publish", str(published)] if published is not None else [])]

@@ -24,25 +24,28 @@ def test_every_step_is_a_sweep_command_the_sweep_accepts(tmp_path):
         elif args.profile == "paper_track" and study != "algorithm":
             assert args.budget_steps == paper_track_studies.STEPS and not args.budget_minutes
     assert list(paper_track_studies.PLAN)[0] == "E1"  # its Test SR decides whether the budget stands
-    assert list(paper_track_studies.PLAN)[1:3] == ["gamma", "algorithm"]  # the two-phase question, before the tables
-    assert list(paper_track_studies.PLAN)[-1] == "E1_paper_steps"  # longer than a session: after the tables
+    assert list(paper_track_studies.PLAN)[1:4] == ["gamma", "algorithm", "E1_paper_steps"]  # the two-phase question,
+    # then whether E1 reaches 93 % at the paper's budget, before the tables at that budget
+    assert set(paper_track_studies.SUBFOLDER) == {step for step in paper_track_studies.PLAN if "paper_steps" in step}
 
 
 def test_dry_run_prints_the_steps_from_the_one_asked_and_writes_nothing(tmp_path, capsys):
     out = tmp_path / "paper"
-    assert paper_track_studies.main(["--out", str(out), "--from", "obs", "--dry-run"]) == 0
+    assert paper_track_studies.main(["--out", str(out), "--from", "reward_paper_steps", "--dry-run"]) == 0
     lines = capsys.readouterr().out.splitlines()
-    assert [line.split(":")[0] for line in lines] == ["[1/4] obs", "[2/4] obs_third_seeds", "[3/4] reward",
-                                                       "[4/4] E1_paper_steps"]
-    assert lines[1].endswith("decided from the table once its study has run")  # obs has not run
-    assert [line.split("--out ")[1] for line in lines if "--out" in line] == [str(out), str(out), str(out / "paper_steps")]
+    assert [line.split(":")[0] for line in lines] == ["[1/5] reward_paper_steps", "[2/5] gamma_paper_steps", "[3/5] obs",
+                                                       "[4/5] obs_third_seeds", "[5/5] reward"]
+    assert lines[3].endswith("decided from the table once its study has run")  # obs has not run
+    assert [line.split("--out ")[1] for line in lines if "--out" in line] == [
+        str(out / "paper_steps"), str(out / "paper_steps"), str(out), str(out)]
     assert paper_track_studies.main(["--out", str(out), "--from", "E1_paper_steps", "--dry-run"]) == 0
     assert capsys.readouterr().out.splitlines()[0].endswith(f"--out {out / 'paper_steps'}")  # its own budget, own folder
     docs = tmp_path / "docs"  # --publish: each step's sweep publishes there, the 2e8 probe in its subfolder
-    assert paper_track_studies.main(["--out", str(out), "--publish", str(docs), "--from", "reward", "--dry-run"]) == 0
+    assert paper_track_studies.main(["--out", str(out), "--publish", str(docs), "--from", "gamma_paper_steps",
+                                     "--dry-run"]) == 0
     lines = capsys.readouterr().out.splitlines()
-    assert lines[0].endswith(f"--out {out} --publish {docs}")
-    assert lines[1].endswith(f"--out {out / 'paper_steps'} --publish {docs / 'paper_steps'}")
+    assert lines[0].endswith(f"--out {out / 'paper_steps'} --publish {docs / 'paper_steps'}")
+    assert lines[1].endswith(f"--out {out} --publish {docs}")
     assert not out.exists() and not docs.exists()
 
 
@@ -72,3 +75,11 @@ def test_the_third_seed_step_reads_the_obs_table(tmp_path, capsys):
     (out / "obs" / "E0" / "seed3" / "result.json").unlink()
     assert paper_track_studies.main(["--out", str(out), "--from", "obs_third_seeds", "--dry-run"]) == 0
     assert "--budget-steps 80000000 --seeds-of E3=3 --workers 2" in capsys.readouterr().out.splitlines()[0]
+    steps_folder = out / "paper_steps"  # the 2e8-step third seeds read their own folder's table
+    steps_folder.mkdir()
+    table["E0"] = _row([0.93, 0.97])
+    (steps_folder / "ablations.json").write_text(json.dumps({"budget": {}, "studies": {"obs": table}}))
+    assert paper_track_studies.main(["--out", str(out), "--from", "obs_paper_steps_third_seeds", "--dry-run"]) == 0
+    first = capsys.readouterr().out.splitlines()[0]
+    assert "--budget-steps 200000000 --seeds-of E3=3 --seeds-of E0=3 --workers 2" in first
+    assert first.endswith(f"--out {steps_folder}")
