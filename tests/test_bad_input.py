@@ -354,6 +354,9 @@ ROWS = [
         CANNOT_RUN, "invalid choice: 'E9'"),
     Row("paper_track_studies third seeds before obs", paper_track_studies.main,
         lambda w: ["--out", str(w / "p"), "--from", "obs_third_seeds"], CANNOT_RUN, "holds no obs study"),
+    Row("paper_track_studies 2e8-step third seeds before their obs", paper_track_studies.main,
+        lambda w: ["--out", str(w / "p"), "--from", "obs_paper_steps_third_seeds"], CANNOT_RUN,
+        "paper_steps/ablations.json holds no obs study"),
     Row("paper_track_studies a finished trial of another budget", paper_track_studies.main,
         lambda w: ["--out", str(w / "sweep")], CANNOT_RUN, "holds a finished trial of profile", a_finished_e1),
     # scripts/ship_paper_policy.py: a sweep without finished E1 trials
