@@ -86,6 +86,7 @@ PUBLISHED_FILES = {"policies": ".pt", "logs": ".csv"}  # what publish copies of 
 PUBLISHED_LOG_ROWS = 300  # a published log keeps about this many of its rows, and every row with an evaluation
 LONGER_BUDGET_FOLDER = "paper_steps"  # under a published folder: the observation study again at the paper's steps
 E1_BAR = 0.93  # the Test SR that E1's mean over seeds has to reach (issue 20)
+E1_BAR_SEEDS = 5  # over this many seeds
 
 
 def _best(means: dict[str, float]) -> str | None:
@@ -315,16 +316,19 @@ def longer_budget_lines(data: dict[str, Any], longer: dict[str, Any], bar: float
             before, after = (100 * float(np.mean(values)) for values in zip(*pairs))
             rows.append(f"| {name}, mean | {len(pairs)} seed{'s' if len(pairs) > 1 else ''} | {before:.1f} | "
                         f"{after:.1f} | {after - before:+.1f} |")
-            verdicts.append(f"- {name} at {long} steps over {len(pairs)} seed{'s' if len(pairs) > 1 else ''}: "
-                            f"{after:.1f} %, which {'reaches' if after >= 100 * bar else 'does not reach'} "
-                            f"{100 * bar:g} % (the same seeds at {short}: {before:.1f} %).")
+            if name == "E1":
+                more = "" if len(pairs) >= E1_BAR_SEEDS else f" (the bar is over {E1_BAR_SEEDS}; the others follow)"
+                verdicts.append(f"- E1 at {long} steps over {len(pairs)} seed{'s' if len(pairs) > 1 else ''}{more}: "
+                                f"{after:.1f} %, which {'reaches' if after >= 100 * bar else 'does not reach'} "
+                                f"{100 * bar:g} % (the same seeds at {short}: {before:.1f} %).")
     if not rows:
         return []
     return [f"## The observation study at {long} steps", "",
             f"The same configurations and seeds at {long} environment steps (`{LONGER_BUDGET_FOLDER}/`: its own "
-            f"tables and curves; step `E1_paper_steps` of `python scripts/paper_track_studies.py`) beside their "
-            f"{short}-step runs above: whether a larger budget lifts E1 to {100 * bar:g} %. Test SR: each seed's "
-            "5-snapshot mean, its last snapshot in brackets.", "",
+            f"tables and curves; the `*_paper_steps` steps of `python scripts/paper_track_studies.py`) beside their "
+            f"{short}-step runs above: whether a larger budget lifts E1 to {100 * bar:g} % over {E1_BAR_SEEDS} seeds, "
+            "and what it gives the other sets. Test SR: each seed's 5-snapshot mean, its last snapshot in "
+            "brackets.", "",
             f"| configuration | seed | Test SR at {short} | Test SR at {long} | change (points) |", "|---|---|---|---|---|",
             *rows, "", *verdicts, ""]
 
