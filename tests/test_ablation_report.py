@@ -224,16 +224,19 @@ def test_the_longer_budget_section_pairs_each_seed_with_its_shorter_run():
     longer = tables(200_000_000, [0.95, None], [[0.94, 0.955], None])  # seed 2 still running
     lines = longer_budget_lines(short, longer)
     assert lines[0] == "## The observation study at 200 M steps"
-    assert "| E1 | 1 | 89.3 (91.5) | 95.0 (95.5) | +5.7 |" in lines and not any("| E1 | 2 |" in ln for ln in lines)
+    assert "| E1 | 1 | 89.3 (91.5) | 95.0 (95.5) | +5.7 | - / - |" in lines and not any("| E1 | 2 |" in ln for ln in lines)
     assert ("- E1 at 200 M steps over 1 seed (the bar is over 5; the others follow): 95.0 %, which reaches 93 % "
             "(the same seeds at 80 M: 89.3 %).") in lines
     below = tables(200_000_000, [0.91, 0.92], [[0.9, 0.91], [0.9, 0.92]])
     assert any("91.5 %, which does not reach 93 %" in line for line in longer_budget_lines(short, below))
     assert longer_budget_lines(short, tables(200_000_000, [None, None], [None, None])) == []
-    five = {"seeds": [1, 2, 3, 4, 5], "test_sr": [0.9] * 5, "snapshot_test_sr": [[0.9]] * 5}
+    five = {"seeds": [1, 2, 3, 4, 5], "test_sr": [0.9] * 5, "snapshot_test_sr": [[0.9]] * 5, "t_star_share": [0.2] * 5}
     short["studies"]["obs"] |= {"E1": five, "E2": dict(five, test_sr=[0.8] * 5)}
-    longer["studies"]["obs"] = {"E1": dict(five, test_sr=[0.95] * 5), "E2": dict(five, test_sr=[0.85] * 5)}
+    longer["studies"]["obs"] = {"E1": dict(five, test_sr=[0.95] * 5, t_star_share=[0.3, 0.4, 0.3, 0.4, 0.35]),
+                                "E2": dict(five, test_sr=[0.85] * 5)}
     lines = longer_budget_lines(short, longer)
     assert "- E1 at 200 M steps over 5 seeds: 95.0 %, which reaches 93 % (the same seeds at 80 M: 90.0 %)." in lines
-    assert "| E2, mean | 5 seeds | 80.0 | 85.0 | +5.0 |" in lines  # the other sets: their change, no bar
+    assert "| E1 | 2 | 90.0 (90.0) | 95.0 (90.0) | +5.0 | 20.0 / 40.0 |" in lines
+    assert "| E1, mean | 5 seeds | 90.0 | 95.0 | +5.0 | 20.0 / 35.0 |" in lines
+    assert "| E2, mean | 5 seeds | 80.0 | 85.0 | +5.0 | 20.0 / 20.0 |" in lines  # the other sets: their change, no bar
     assert not any(line.startswith("- E2") for line in lines)

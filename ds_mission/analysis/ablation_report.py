@@ -302,20 +302,32 @@ def longer_budget_lines(data: dict[str, Any], longer: dict[str, Any], bar: float
         return []
     short, long = (f"{n / 1e6:g} M" for n in steps)
     rows, verdicts = [], []
+
+    def share(table_row: dict[str, Any], index: int) -> float | None:
+        shares = table_row.get("t_star_share") or []
+        return shares[index] if index < len(shares) else None
+
+    def percent(value: float | None) -> str:
+        return "-" if value is None else f"{100 * value:.1f}"
+
     for name, row in theirs.items():
-        pairs = []
-        for seed, sr, snaps in zip(row["seeds"], row["test_sr"], row["snapshot_test_sr"]):
+        pairs, shares = [], []
+        for position, (seed, sr, snaps) in enumerate(zip(row["seeds"], row["test_sr"], row["snapshot_test_sr"])):
             index = ours[name]["seeds"].index(seed) if name in ours and seed in ours[name]["seeds"] else None
             if sr is None or index is None or ours[name]["test_sr"][index] is None:
                 continue
             before, last = ours[name]["test_sr"][index], ours[name]["snapshot_test_sr"][index][-1]
             pairs.append((before, sr))
+            shares.append((share(ours[name], index), share(row, position)))
             rows.append(f"| {name} | {seed} | {100 * before:.1f} ({100 * last:.1f}) | {100 * sr:.1f} "
-                        f"({100 * snaps[-1]:.1f}) | {100 * (sr - before):+.1f} |")
+                        f"({100 * snaps[-1]:.1f}) | {100 * (sr - before):+.1f} | {percent(shares[-1][0])} / "
+                        f"{percent(shares[-1][1])} |")
         if pairs:
             before, after = (100 * float(np.mean(values)) for values in zip(*pairs))
+            known = [pair for pair in shares if None not in pair]
+            share_means = [float(np.mean(values)) for values in zip(*known)] if known else [None, None]
             rows.append(f"| {name}, mean | {len(pairs)} seed{'s' if len(pairs) > 1 else ''} | {before:.1f} | "
-                        f"{after:.1f} | {after - before:+.1f} |")
+                        f"{after:.1f} | {after - before:+.1f} | {percent(share_means[0])} / {percent(share_means[1])} |")
             if name == "E1":
                 more = "" if len(pairs) >= E1_BAR_SEEDS else f" (the bar is over {E1_BAR_SEEDS}; the others follow)"
                 verdicts.append(f"- E1 at {long} steps over {len(pairs)} seed{'s' if len(pairs) > 1 else ''}{more}: "
@@ -328,8 +340,10 @@ def longer_budget_lines(data: dict[str, Any], longer: dict[str, Any], bar: float
             f"tables and curves; the `*_paper_steps` steps of `python scripts/paper_track_studies.py`) beside their "
             f"{short}-step runs above: whether a larger budget lifts E1 to {100 * bar:g} % over {E1_BAR_SEEDS} seeds, "
             "and what it gives the other sets. Test SR: each seed's 5-snapshot mean, its last snapshot in "
-            "brackets.", "",
-            f"| configuration | seed | Test SR at {short} | Test SR at {long} | change (points) |", "|---|---|---|---|---|",
+            "brackets. The two-phase strategy: the share of the final snapshot's successful flights that have a t*.",
+            "",
+            f"| configuration | seed | Test SR at {short} | Test SR at {long} | change (points) | flights with a t* "
+            f"at {short} / {long} (%) |", "|---|---|---|---|---|---|",
             *rows, "", *verdicts, ""]
 
 
