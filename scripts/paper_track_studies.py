@@ -86,9 +86,10 @@ PLAN: dict[str, list[str]] = {
     "obs_third_seeds": OBS,
     "reward": ["--study", "reward", "--seeds", "2", *PPO_BUDGET],
 }
-# steps whose budget differs from the first studies': their own --out (and --publish) subfolder
-SUBFOLDER = {step: LONGER_BUDGET_FOLDER for step in PLAN if "paper_steps" in step}
-THIRD_SEED = {"obs_third_seeds": "obs", "obs_paper_steps_third_seeds": "obs"}  # step -> the study whose unresolved configurations get a third seed
+# a sweep's --out holds one budget: the steps at the paper's steps get their own --out (and --publish) subfolder
+SUBFOLDER = {step: LONGER_BUDGET_FOLDER for step, argv in PLAN.items() if str(PAPER_STEPS) in argv}
+# step -> the study whose unresolved configurations get a third seed
+THIRD_SEED = {"obs_third_seeds": "obs", "obs_paper_steps_third_seeds": "obs"}
 
 
 def unresolved(table: dict[str, dict], seeds: int = 3) -> list[str]:
