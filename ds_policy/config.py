@@ -441,5 +441,8 @@ STUDIES: dict[str, dict[str, list[str]]] = {
     },
 }
 
+# The profiles of the paper track: the paper's distribution by the paper's protocol (docs/training.md).
+PAPER_TRACK_PROFILES = ("paper_track", "paper_track_sac")
+
 # Configurations of a study that train with another profile than the sweep's (study -> name -> profile).
 STUDY_PROFILES: dict[str, dict[str, str]] = {"algorithm": {"sac": "paper_track_sac"}}

@@ -22,10 +22,11 @@ from __future__ import annotations
 import argparse
 import csv
 import json
+import shlex
 from pathlib import Path
 from typing import Any
 
-from ds_policy.config import PPO_POLICY_STAGES, stage_command
+from ds_policy.config import PAPER_TRACK_PROFILES, PPO_POLICY_STAGES, stage_command
 from ds_policy.policy_file import read_metadata
 from ds_sim.outcomes import OUTCOME_NAMES
 
@@ -109,12 +110,26 @@ def training_aids(env: dict[str, Any]) -> list[str]:
     return aids
 
 
-def track_line(env: dict[str, Any], aids: list[str]) -> str:
-    """The card's line on the training distribution: the paper track (nothing outside the paper's
-    distribution; a re-weighting inside it named) or the product's training aids."""
+def training_profile(command: str) -> str | None:
+    """The ``--config`` profile of a recorded ``python -m ds_policy.train`` command (None without one)."""
+    tokens = shlex.split(command)
+    for flag, value in zip(tokens, tokens[1:] + [""]):
+        if flag == "--config":
+            return value
+        if flag.startswith("--config="):
+            return flag.split("=", 1)[1]
+    return None
+
+
+def track_line(env: dict[str, Any], aids: list[str], profile: str | None) -> str:
+    """The card's line on the training distribution: the paper track (a profile of
+    ``PAPER_TRACK_PROFILES``, nothing outside the paper's distribution; a re-weighting inside it
+    named), another run on the paper's distribution only, or the product's training aids."""
     outside = any(env.get(k, 0) > 0 for k in ("far_target_fraction", "moving_target_fraction", "obs_noise"))
     if env and not outside:
-        return ("Paper track: trained on the paper's distribution only (static targets at 512 m, clean observations, "
+        track = "Paper track: trained" if profile in PAPER_TRACK_PROFILES else \
+            f"Trained (profile `{profile or 'not recorded'}`, not the paper track's protocol)"
+        return (f"{track} on the paper's distribution only (static targets at 512 m, clean observations, "
                 "the unmodulated layer), so its distance, moving-target, noise and wind-modulation tests are out of "
                 f"distribution, as in the paper; re-weighted inside that distribution: {'; '.join(aids) or 'none'}.")
     return (f"Training aids (the paper reports none; selection and test are clean, static, at 512 m): "
@@ -157,7 +172,7 @@ def card(policy_path: Path, report: dict[str, Any], report_dir: str,
         *[f"{i + 1}. `{s['command']}` ({s['steps'] / 1e6:.1f} M steps)" for i, s in enumerate(stages)],
         "",
         *resumed,
-        track_line(training.get("config", {}).get("env", {}), aids),
+        track_line(training.get("config", {}).get("env", {}), aids, training_profile(training["command"])),
         "",
         f"Git commit of the training code: `{meta.get('git_commit')}`.",
         "",

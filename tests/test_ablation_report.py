@@ -130,21 +130,28 @@ PAPER_ENV = {"weak_wind_fraction": 0.4, "weak_wind_range": [6.0, 10.0], "psi_t_e
              "far_target_fraction": 0.0, "moving_target_fraction": 0.0, "obs_noise": 0.0}
 
 
-@pytest.mark.parametrize("env, card_starts, report_says", [
-    (PAPER_ENV, "Paper track: trained on the paper's distribution only", "every test of this section is out of distribution"),
-    ({**PAPER_ENV, "far_target_fraction": 0.1, "far_target_range": [300.0, 900.0]}, "Training aids",
-     "static targets at 300-900 m (10% of its static targets)"),
+@pytest.mark.parametrize("env, command, card_starts, report_says", [
+    (PAPER_ENV, "python -m ds_policy.train --config paper_track --run-dir R seed=1",
+     "Paper track: trained on the paper's distribution only", "every test of this section is out of distribution"),
+    (PAPER_ENV, "python -m ds_policy.train --config=paper_track_sac --run-dir R --resume",
+     "Paper track: trained on the paper's distribution only", "every test of this section is out of distribution"),
+    # the paper's distribution, but a product profile: not the paper track (ppo.pt's last stage)
+    (PAPER_ENV, "python -m ds_policy.train --config ppo_finetune --run-dir R --init-from D/last.ckpt",
+     "Trained (profile `ppo_finetune`, not the paper track's protocol) on the paper's distribution only",
+     "every test of this section is out of distribution"),
+    ({**PAPER_ENV, "far_target_fraction": 0.1, "far_target_range": [300.0, 900.0]}, "python -m ds_policy.train --config fast",
+     "Training aids", "static targets at 300-900 m (10% of its static targets)"),
     ({**PAPER_ENV, "moving_target_fraction": 0.2, "moving_target_speed": [0.0, 16.0],
-      "moving_target_heading_deg": [-180.0, 180.0]}, "Training aids",
-     "moving targets at 0-16 m/s"),
-    ({**PAPER_ENV, "obs_noise": 0.1}, "Training aids", "observation noise up to sigma = 0.1"),
-    (None, "Training aids", "not recorded in the policy file"),
+      "moving_target_heading_deg": [-180.0, 180.0]}, "python -m ds_policy.train --config paper_track",
+     "Training aids", "moving targets at 0-16 m/s"),
+    ({**PAPER_ENV, "obs_noise": 0.1}, "python -m ds_policy.train", "Training aids", "observation noise up to sigma = 0.1"),
+    (None, "python -m ds_policy.train --config paper_track", "Training aids", "not recorded in the policy file"),
 ])
-def test_a_policy_names_its_track_in_its_card_and_its_report(env, card_starts, report_says):
+def test_a_policy_names_its_track_in_its_card_and_its_report(env, command, card_starts, report_says):
     from ds_mission.analysis.report import training_distribution_lines
-    from ds_policy.policy_card import track_line, training_aids
+    from ds_policy.policy_card import track_line, training_aids, training_profile
 
-    assert track_line(env or {}, training_aids(env or {})).startswith(card_starts)
+    assert track_line(env or {}, training_aids(env or {}), training_profile(command)).startswith(card_starts)
     assert report_says in training_distribution_lines(env)[0]
 
 
