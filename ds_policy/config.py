@@ -48,6 +48,11 @@ class EnvSettings:
     aids_from: float = 0.0
 
 
+# EnvSettings fields that, when > 0, put tests the paper keeps out of distribution (far and
+# moving targets, observation noise) into the training distribution
+OUTSIDE_PAPER_DISTRIBUTION = ("far_target_fraction", "moving_target_fraction", "obs_noise")
+
+
 @dataclass(frozen=True)
 class CurriculumConfig:
     """psi_t range: start at ``start_deg``, widen by ``step_deg`` on each side whenever the

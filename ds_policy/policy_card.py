@@ -26,7 +26,7 @@ import shlex
 from pathlib import Path
 from typing import Any
 
-from ds_policy.config import PAPER_TRACK_PROFILES, PPO_POLICY_STAGES, stage_command
+from ds_policy.config import OUTSIDE_PAPER_DISTRIBUTION, PAPER_TRACK_PROFILES, PPO_POLICY_STAGES, stage_command
 from ds_policy.policy_file import read_metadata
 from ds_sim.outcomes import OUTCOME_NAMES
 
@@ -125,7 +125,7 @@ def track_line(env: dict[str, Any], aids: list[str], profile: str | None) -> str
     """The card's line on the training distribution: the paper track (a profile of
     ``PAPER_TRACK_PROFILES``, nothing outside the paper's distribution; a re-weighting inside it
     named), another run on the paper's distribution only, or the product's training aids."""
-    outside = any(env.get(k, 0) > 0 for k in ("far_target_fraction", "moving_target_fraction", "obs_noise"))
+    outside = any(env.get(k, 0) > 0 for k in OUTSIDE_PAPER_DISTRIBUTION)
     if env and not outside:
         track = "Paper track: trained" if profile in PAPER_TRACK_PROFILES else \
             f"Trained (profile `{profile or 'not recorded'}`, not the paper track's protocol)"

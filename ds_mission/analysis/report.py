@@ -14,6 +14,7 @@ from typing import Any
 
 import numpy as np
 
+from ds_policy.config import OUTSIDE_PAPER_DISTRIBUTION
 from ds_policy.policy_card import checks_table
 
 PAPER = {
@@ -162,6 +163,16 @@ def _control(n: dict[str, Any]) -> list[str]:
             ""] + _table(rows) + _figures(n["figures"])
 
 
+# how each field of OUTSIDE_PAPER_DISTRIBUTION reads in a report, from the stored EnvSettings
+_IN_DISTRIBUTION = {
+    "far_target_fraction": lambda env: (f"static targets at {env['far_target_range'][0]:g}-"
+                                        f"{env['far_target_range'][1]:g} m ({env['far_target_fraction']:.0%} of its static targets)"),
+    "moving_target_fraction": lambda env: (f"moving targets at {env['moving_target_speed'][0]:g}-"
+                                           f"{env['moving_target_speed'][1]:g} m/s ({env['moving_target_fraction']:.0%} of its targets)"),
+    "obs_noise": lambda env: f"observation noise up to sigma = {env['obs_noise']:g}",
+}
+
+
 def training_distribution_lines(env: dict[str, Any] | None) -> list[str]:
     """Which generalization tests a policy's training made in-distribution, from the
     ``EnvSettings`` stored in its metadata (``training.config.env``; None: not known). The paper
@@ -170,15 +181,7 @@ def training_distribution_lines(env: dict[str, Any] | None) -> list[str]:
     if env is None:
         return ["Training distribution: not recorded in the policy file, so which tests are out of "
                 "distribution is not known.", ""]
-    inside = []
-    if env.get("far_target_fraction", 0) > 0:
-        inside.append(f"static targets at {env['far_target_range'][0]:g}-{env['far_target_range'][1]:g} m "
-                      f"({env['far_target_fraction']:.0%} of its static targets)")
-    if env.get("moving_target_fraction", 0) > 0:
-        speeds = env["moving_target_speed"]
-        inside.append(f"moving targets at {speeds[0]:g}-{speeds[1]:g} m/s ({env['moving_target_fraction']:.0%} of its targets)")
-    if env.get("obs_noise", 0) > 0:
-        inside.append(f"observation noise up to sigma = {env['obs_noise']:g}")
+    inside = [_IN_DISTRIBUTION[key](env) for key in OUTSIDE_PAPER_DISTRIBUTION if env.get(key, 0) > 0]
     if not inside:
         return ["Training distribution: the paper's (static targets at 512 m, no observation noise, the "
                 "unmodulated layer at psi_w = 90 deg): every test of this section is out of distribution, as "
