@@ -95,7 +95,8 @@ THIRD_SEED = {"obs_third_seeds": "obs", "obs_paper_steps_third_seeds": "obs"}
 def unresolved(table: dict[str, dict], seeds: int = 3) -> list[str]:
     """The configurations of a study's ``ablations.json`` table with fewer than ``seeds`` seeds
     whose mean Test SR over seeds lies within the spread (the larger std over seeds, ddof 1) of
-    another configuration's: the report's "not resolved at this budget"."""
+    another configuration's, or that has a single measured seed (no spread): the report's "not
+    resolved at this budget"."""
     stats = {}
     for name, row in table.items():
         present = [v for v in row["test_sr"] if v is not None]

@@ -62,7 +62,9 @@ def test_an_only_call_replaces_its_rows_and_keeps_the_others_at_the_same_budget(
     ("worse", ("E4", "E1"), {"E1": (0.95, 0.01), "E4": (0.60, 0.05)}, "holds"),
     ("worse", ("E4", "E1"), {"E1": (0.95, 0.01), "E4": (0.97, 0.05)}, "does not hold (not resolved at this budget: within the spreads, against E1)"),
     ("below", ("E0'", 0.10), {"E0'": (0.02, 0.01)}, "holds"),
-    ("below", ("E0'", 0.10), {"E0'": (0.09, 0.05)}, "holds (not resolved at this budget)"),
+    ("below", ("E0'", 0.10), {"E0'": (0.09, 0.05)}, "holds (not resolved at this budget: within the spreads)"),
+    ("below", ("E0'", 0.10), {"E0'": (0.0, None)}, "holds (not resolved at this budget: one seed)"),
+    ("best", ("E1",), {"E1": (0.95, 0.01), "E3": (0.99, None)}, "does not hold (not resolved at this budget: one seed, against E3)"),
     ("below", ("E0'", 0.10), {"E1": (0.9, 0.0)}, "not run"),
 ])
 def test_orderings_hold_fail_or_do_not_resolve(kind, names, stats, verdict):

@@ -22,7 +22,8 @@ def _row(shares: list[float | None]) -> dict:
     ([0.20, 0.30], [0.40, 0.50], -20.0, "lower"),
     ([0.50, 0.60], [0.20, 0.80], 5.0, "higher, not resolved (within the spreads)"),  # inside the reference's spread
     ([0.10, 0.90], [0.40, 0.50], 5.0, "higher, not resolved (within the spreads)"),  # inside the setting's own
-    ([0.70], [0.60], 10.0, "higher"),  # single seeds have no spread
+    ([0.70], [0.60], 10.0, "higher, not resolved (one seed)"),  # no spread to measure it against
+    ([0.90], [0.40, 0.42], 49.0, "higher, not resolved (one seed)"),  # one side is enough
     ([0.483], [0.40, 0.5665], 0.0, "the same (to 0.1 points)"),  # a difference the table shows as 0.0
 ])
 def test_a_difference_is_resolved_only_beyond_both_spreads(shares, reference, difference, verdict):
@@ -47,7 +48,7 @@ def test_the_section_compares_each_setting_with_the_configuration_it_changes(tmp
     assert any(line.startswith("| algorithm | sac |") and "(the two studies have different budgets)" in line
                for line in lines)
     assert not any("rwd3" in line for line in lines)  # no two-phase figures: no row
-    assert "| observation set | E0 | 93.0 | 93.0 | E1 | 40.0 +- 20.0 | +53.0 | 0.500 | higher (its curriculum " \
+    assert "| observation set | E0 | 93.0 | 93.0 | E1 | 40.0 +- 20.0 | +53.0 | 0.500 | higher, not resolved (one seed) (its curriculum " \
            "reached [50, 130] deg only: a share over other missions, not comparable one to one) |" in lines
     assert "Resolved at this budget: discount (0.995 constant: higher than E1 by 52.5 points)." in lines  # not E0
     assert "## What makes the two-phase strategy emerge" in report_text(data)

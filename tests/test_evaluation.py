@@ -70,7 +70,8 @@ def test_mean_std():
     (0.05, (0.01, 0.02), True),
     (-0.05, (0.01, 0.06), False),  # within the larger spread, whichever sign
     (0.02, (0.02,), False),  # equal to it: not beyond
-    (0.01, (None, None), True),  # single seeds have no spread
+    (0.5, (None, 0.01), False),  # one seed has no spread to measure a difference against
+    (0.5, (None, None), False),
 ])
 def test_a_difference_is_resolved_beyond_the_larger_spread(difference, stds, resolved):
     assert separated(difference, *stds) is resolved

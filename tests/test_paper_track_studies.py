@@ -56,7 +56,8 @@ def _row(test_sr: list[float]) -> dict:
 @pytest.mark.parametrize("table, third", [
     ({"E1": _row([0.90, 0.92, 0.94]), "E2": _row([0.91, 0.95]), "E4": _row([0.60, 0.62])}, ["E2"]),  # E1 has 3 already
     ({"E1": _row([0.90, 0.92, 0.94]), "E2": _row([0.70, 0.72]), "E4": _row([0.60, 0.62])}, []),  # all resolve
-    ({"E2": _row([0.80, 0.90]), "E3": _row([0.84, 0.86]), "E0": _row([0.2, None])}, ["E2", "E3"]),  # a failed seed
+    # a failed seed: E0's one measured seed resolves nothing (no spread), so it gets a third
+    ({"E2": _row([0.80, 0.90]), "E3": _row([0.84, 0.86]), "E0": _row([0.2, None])}, ["E2", "E3", "E0"]),
 ])
 def test_a_third_seed_goes_where_two_means_lie_within_their_spreads(table, third):
     assert paper_track_studies.unresolved(table) == third

@@ -21,7 +21,7 @@ import numpy as np  # noqa: E402
 
 from ds_mission.analysis import wind_direction_ablation  # noqa: E402
 from ds_mission.analysis.emergence import FIGURE, emergence_figure, emergence_lines, same_budget  # noqa: E402
-from ds_mission.analysis.statistics import separated  # noqa: E402
+from ds_mission.analysis.statistics import separated, unresolved_reason  # noqa: E402
 from ds_mission.analysis.trial_analysis import trial_extras  # noqa: E402
 from ds_policy.config import TrainConfig  # noqa: E402
 
@@ -163,12 +163,12 @@ def write_ablations(out: Path, study: str, results: list[dict[str, Any]], budget
     return report
 
 
-def _stats(values: list[float | None]) -> tuple[float, float] | None:
-    """(mean, std with ddof 1, 0 for one value) of the present values, None without any."""
+def _stats(values: list[float | None]) -> tuple[float, float | None] | None:
+    """(mean, std with ddof 1, None for one value: no spread) of the present values, None without any."""
     present = [v for v in values if v is not None and not np.isnan(v)]
     if not present:
         return None
-    return float(np.mean(present)), float(np.std(present, ddof=1)) if len(present) > 1 else 0.0
+    return float(np.mean(present)), float(np.std(present, ddof=1)) if len(present) > 1 else None
 
 
 def paper_protocol_test_sr(row: dict[str, Any]) -> str:
@@ -185,7 +185,7 @@ def paper_protocol_test_sr(row: dict[str, Any]) -> str:
     return f"{_mean_std(snaps)} (seed {seed})"
 
 
-def ordering_verdict(kind: str, names: tuple[Any, ...], stats: dict[str, tuple[float, float]]) -> str:
+def ordering_verdict(kind: str, names: tuple[Any, ...], stats: dict[str, tuple[float, float | None]]) -> str:
     """'holds', 'does not hold' or 'not run' for an ordering of :data:`ORDERINGS`, with 'not
     resolved at this budget' where the means compared lie within their spreads (std over seeds)."""
     if kind == "below":
@@ -194,7 +194,8 @@ def ordering_verdict(kind: str, names: tuple[Any, ...], stats: dict[str, tuple[f
             return "not run"
         mean, std = stats[name]
         verdict = "holds" if mean < threshold else "does not hold"
-        return verdict + ("" if separated(mean - threshold, std) else " (not resolved at this budget)")
+        return verdict + ("" if separated(mean - threshold, std) else
+                          f" (not resolved at this budget: {unresolved_reason(std)})")
     if kind == "best":
         name = names[0]
         others = {n: v for n, v in stats.items() if n != name}
@@ -209,14 +210,15 @@ def ordering_verdict(kind: str, names: tuple[Any, ...], stats: dict[str, tuple[f
         (rival_mean, rival_std), (mean, std) = stats[name], stats[rival]  # "name worse than rival"
     verdict = "holds" if mean > rival_mean else "does not hold"
     resolved = separated(mean - rival_mean, std, rival_std)
-    return verdict + ("" if resolved else f" (not resolved at this budget: within the spreads, against {rival})")
+    return verdict + ("" if resolved else
+                      f" (not resolved at this budget: {unresolved_reason(std, rival_std)}, against {rival})")
 
 
 def _fmt(values: list[Any], scale: float = 1.0, digits: int = 1) -> str:
     stats = _stats([None if v is None else scale * v for v in values])
     if stats is None:
         return "-"
-    return f"{stats[0]:.{digits}f}" + (f" +- {stats[1]:.{digits}f}" if len(values) > 1 else "")
+    return f"{stats[0]:.{digits}f}" + (f" +- {stats[1]:.{digits}f}" if stats[1] is not None else "")
 
 
 def two_phase_lines(table: dict[str, dict[str, Any]]) -> list[str]:
@@ -423,7 +425,7 @@ def report_text(data: dict[str, Any]) -> str:
                   "| Test SR over seeds (ours) | Test SR (paper) | psi_t range reached (deg) |"
                   + (" Test SR over the paper's psi_t range |" if paper_range else "") + " failed |",
                   "|---|---|---|---|---|---|---|---|" + ("---|" if paper_range else "") + "---|"]
-        stats: dict[str, tuple[float, float]] = {}
+        stats: dict[str, tuple[float, float | None]] = {}
         for name, row in table.items():
             paper = PAPER.get(study, {}).get(name, ("-", "-"))
             failed = [f"seed {s}: {e}" for s, st, e in zip(row["seeds"], row["status"], row["errors"]) if st != "ok"]

@@ -5,9 +5,9 @@ spreads allow.
 
 The share is a fraction per seed, read from ``ablations.json`` (``two_phase[k]["t_star_share"]``
 of each trial's final snapshot on 1000 test missions). A difference is *resolved* where it is
-larger than both configurations' standard deviations over seeds (ddof 1), the rule the report's
-orderings use; otherwise the data do not say the setting moves the share. Beside it, the exact
-two-sided Mann-Whitney p of the two sets of seeds says how much a few seeds can tell (two seeds
+larger than both configurations' standard deviations over seeds (ddof 1; never with one seed on
+a side), the rule the report's orderings use; otherwise the data do not say the setting moves the
+share. Beside it, the exact two-sided Mann-Whitney p of the two sets of seeds says how much a few seeds can tell (two seeds
 against six, every one below: p = 0.071).
 """
 
@@ -23,7 +23,7 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 from scipy.stats import mannwhitneyu  # noqa: E402
 
-from ds_mission.analysis.statistics import mean_std, separated  # noqa: E402
+from ds_mission.analysis.statistics import mean_std, separated, unresolved_reason  # noqa: E402
 
 # study -> (the factor it varies, in words; (study, configuration) of the reference it is compared with)
 FACTORS: dict[str, tuple[str, tuple[str, str]]] = {
@@ -56,7 +56,7 @@ def t_star_shares(row: dict[str, Any]) -> list[float]:
 def compare(shares: list[float], reference: list[float]) -> tuple[float, str, bool]:
     """(difference of the means in percentage points, verdict, resolved) of a setting's t* shares
     against its reference's: 'higher' or 'lower', with 'not resolved' where the difference lies
-    within the larger of the two standard deviations (0 for a single seed); 'the same' where the
+    within the larger of the two standard deviations or one side has one seed; 'the same' where the
     means agree to the 0.1 point the table shows."""
     setting, ref = mean_std(shares), mean_std(reference)
     difference = setting["mean"] - ref["mean"]
@@ -64,7 +64,8 @@ def compare(shares: list[float], reference: list[float]) -> tuple[float, str, bo
         return 0.0, "the same (to 0.1 points)", False
     direction = "higher" if difference > 0 else "lower"
     resolved = separated(difference, setting["std"], ref["std"])
-    return 100 * difference, direction if resolved else f"{direction}, not resolved (within the spreads)", resolved
+    reason = unresolved_reason(setting["std"], ref["std"])
+    return 100 * difference, direction if resolved else f"{direction}, not resolved ({reason})", resolved
 
 
 def rank_p(shares: list[float], reference: list[float]) -> float:

@@ -133,6 +133,14 @@ def mean_std(values: list[float] | np.ndarray) -> dict[str, float | None]:
 
 def separated(difference: float, *stds: float | None) -> bool:
     """Whether a difference of two means is resolved: larger than the larger of their standard
-    deviations over seeds (None, one seed, counts as 0). The rule of every "not resolved at this
+    deviations over seeds. A side with one seed (std None) has no spread to measure the difference
+    against, so nothing it takes part in is resolved. The rule of every "not resolved at this
     budget" in the ablation report and of the third seeds of the paper track's studies."""
-    return abs(difference) > max((std or 0.0) for std in stds)
+    if any(std is None for std in stds):
+        return False
+    return abs(difference) > max(stds)
+
+
+def unresolved_reason(*stds: float | None) -> str:
+    """Why :func:`separated` found a difference not resolved, in the report's words."""
+    return "one seed" if any(std is None for std in stds) else "within the spreads"
