@@ -187,7 +187,8 @@ def paper_protocol_test_sr(row: dict[str, Any]) -> str:
 
 def ordering_verdict(kind: str, names: tuple[Any, ...], stats: dict[str, tuple[float, float | None]]) -> str:
     """'holds', 'does not hold' or 'not run' for an ordering of :data:`ORDERINGS`, with 'not
-    resolved at this budget' where the means compared lie within their spreads (std over seeds)."""
+    resolved at this budget' where the means compared lie within their spreads (std over seeds)
+    or one of them has one seed (no spread)."""
     if kind == "below":
         name, threshold = names
         if name not in stats:

@@ -7,8 +7,8 @@ The share is a fraction per seed, read from ``ablations.json`` (``two_phase[k]["
 of each trial's final snapshot on 1000 test missions). A difference is *resolved* where it is
 larger than both configurations' standard deviations over seeds (ddof 1; never with one seed on
 a side), the rule the report's orderings use; otherwise the data do not say the setting moves the
-share. Beside it, the exact two-sided Mann-Whitney p of the two sets of seeds says how much a few seeds can tell (two seeds
-against six, every one below: p = 0.071).
+share. Beside it, the exact two-sided Mann-Whitney p of the two sets of seeds says how much a few
+seeds can tell (two seeds against six, every one below: p = 0.071).
 """
 
 from __future__ import annotations
@@ -134,7 +134,8 @@ def emergence_lines(data: dict[str, Any]) -> list[str]:
             "The share of successful flights that have a t* (each trial's final snapshot, 1000 test missions), per "
             "seed, for each setting studied beside the configuration it changes (the discount, algorithm and "
             "observation set against E1; the rewards against Rwd.1 at the same weights). A difference is resolved "
-            "where it is larger than both standard deviations over seeds; the exact two-sided Mann-Whitney p of "
+            "where it is larger than both standard deviations over seeds (never with one seed on a side); the "
+            "exact two-sided Mann-Whitney p of "
             f"the two sets of seeds says how much so few seeds can tell. The paper: {PAPER_SHARE}.", "",
             "| factor | setting | t* share per seed (%) | mean +- std (%) | against | its mean +- std (%) | "
             "difference (points) | Mann-Whitney p | verdict |", "|---|---|---|---|---|---|---|---|---|",
