@@ -21,7 +21,7 @@ import numpy as np  # noqa: E402
 
 from ds_mission.analysis import wind_direction_ablation  # noqa: E402
 from ds_mission.analysis.emergence import FIGURE, emergence_figure, emergence_lines, same_budget  # noqa: E402
-from ds_mission.analysis.statistics import separated, unresolved_reason  # noqa: E402
+from ds_mission.analysis.statistics import mean_std, separated, unresolved_reason  # noqa: E402
 from ds_mission.analysis.trial_analysis import trial_extras  # noqa: E402
 from ds_policy.config import TrainConfig  # noqa: E402
 
@@ -94,12 +94,8 @@ def _best(means: dict[str, float]) -> str | None:
 
 
 def _mean_std(values: list[float | None]) -> str:
-    present = [100 * v for v in values if v is not None and not np.isnan(v)]
-    if not present:
-        return "-"
-    if len(present) == 1:
-        return f"{present[0]:.1f}"
-    return f"{np.mean(present):.1f} +- {np.std(present, ddof=1):.1f}"
+    """Mean +- std over seeds of fractions, in percent (:func:`_fmt`)."""
+    return _fmt(values, 100.0)
 
 
 def merge(path: Path, study: str, results: list[dict[str, Any]], budget: dict[str, Any],
@@ -168,7 +164,8 @@ def _stats(values: list[float | None]) -> tuple[float, float | None] | None:
     present = [v for v in values if v is not None and not np.isnan(v)]
     if not present:
         return None
-    return float(np.mean(present)), float(np.std(present, ddof=1)) if len(present) > 1 else None
+    found = mean_std(present)
+    return found["mean"], found["std"]
 
 
 def paper_protocol_test_sr(row: dict[str, Any]) -> str:
