@@ -197,14 +197,17 @@ def test_a_node_started_elsewhere_joins_and_the_flight_is_the_same(stand_in, tmp
                               stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, env=env)
     try:
         proc = run_script(["scripts/run_stack.py", "--quiet", "--json", "--policy", stand_in, *MISSION, "--out",
-                           tmp_path / "run", "--without", "policy", "--swap-at", f"2.0:{stand_in}"], 200, domain=domain)
+                           tmp_path / "run", "--without", "policy", "--wait-for", "150", "--swap-at",
+                           f"2.0:{stand_in}"], 240, domain=domain)
         result = json.loads(proc.stdout.strip().splitlines()[-1])
         assert "waiting up to" in proc.stdout and f"ROS domain {domain}" in proc.stdout
     finally:
         remote.send_signal(signal.SIGINT)
         remote.wait(timeout=30)
     assert result["exit_codes"].get("policy") is None  # never started here
-    assert_same_flight(tmp_path / "run" / "bag", env_flight(stand_in, 3, {"state": {"z": 30.0}}))
+    flight = env_flight(stand_in, 3, {"state": {"z": 30.0}})
+    assert result["outcome"] == flight.outcome, result["reason"]  # e.g. the remote node did not join in time
+    assert_same_flight(tmp_path / "run" / "bag", flight)
     (swap,) = result["swaps"]
     assert swap["accepted"] and swap["asked_at"] >= 2.0 and swap["flies_after"] >= swap["asked_at"] - 1.0
 
