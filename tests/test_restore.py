@@ -55,3 +55,17 @@ def test_restored_trials_are_finished_for_the_sweep_and_publish_the_same_tables(
     for name in ("policies/obs/E1/seed3.pt", "policies/gamma/0.995 constant/seed1.pt"):
         assert (again / name).read_bytes() == (source / name).read_bytes()
     assert (again / "logs" / "obs" / "E1" / "seed2.csv").read_text() == log.read_text()
+
+
+def test_publishing_the_longer_budget_rewrites_the_section_of_the_folder_above(tmp_path):
+    published = tmp_path / "published"
+    shutil.copytree(PUBLISHED, published)
+    report = published / "report.md"
+    section = "## The observation study at 200 M steps"
+    report.write_text(report.read_text().split(section)[0])  # as an earlier publish of the 80 M tables left it
+    out = tmp_path / "runs"
+    assert restore(published / "paper_steps", out) > 0
+    publish(out, published / "paper_steps")  # the sweep at 200 M steps publishes only its own subfolder
+    text = report.read_text()
+    assert section in text and text == (PUBLISHED / "report.md").read_text()
+    assert json.loads((published / "ablations.json").read_text()) == json.loads((PUBLISHED / "ablations.json").read_text())

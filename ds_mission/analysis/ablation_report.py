@@ -458,6 +458,8 @@ def publish(out: Path, dest: Path, wind_direction_episodes: int = 200) -> Path:
     then name the published file (or say it was left out for its size). With the observation study's E1
     and G1 policies there, also Fig. S1-2 B (:mod:`ds_mission.analysis.wind_direction_ablation`,
     ``wind_direction_episodes`` per direction; kept from an earlier publish of the same files).
+    A ``dest`` named :data:`LONGER_BUDGET_FOLDER` inside a published folder also rewrites that
+    folder's ``report.md`` (:func:`write_report`), whose last section compares the two budgets.
     Returns ``dest``."""
     dest.mkdir(parents=True, exist_ok=True)
     data = json.loads((out / "ablations.json").read_text())
@@ -486,6 +488,20 @@ def publish(out: Path, dest: Path, wind_direction_episodes: int = 200) -> Path:
                 published.append(str(published_file(dest, "policies", study, name, seed).relative_to(dest)))
             row["policy_files"] = published
     (dest / "ablations.json").write_text(json.dumps(data, indent=1))
+    write_report(dest, data, wind_direction_episodes)
+    parent = dest.parent / "ablations.json"
+    if dest.name == LONGER_BUDGET_FOLDER and parent.exists():  # its section "at 200 M steps" reads this folder's table
+        write_report(dest.parent, json.loads(parent.read_text()), wind_direction_episodes)
+    emergence_figure(data, dest / FIGURE)
+    for figure in out.glob("curves_*.png"):
+        shutil.copyfile(figure, dest / figure.name)
+    return dest
+
+
+def write_report(dest: Path, data: dict[str, Any], wind_direction_episodes: int) -> Path:
+    """``dest/report.md`` of the published table ``data``: the studies, Fig. S1-2 B of the published
+    E1 and G1 policies (:func:`_wind_direction`) and, with a table in ``dest``'s
+    :data:`LONGER_BUDGET_FOLDER`, the observation study beside its runs at that larger budget."""
     text = report_text(data)
     obs = data["studies"].get("obs", {})
     policies = {name: [dest / f for f in obs[name]["policy_files"] if f and f.startswith("policies/")]
@@ -495,11 +511,9 @@ def publish(out: Path, dest: Path, wind_direction_episodes: int = 200) -> Path:
     longer = dest / LONGER_BUDGET_FOLDER / "ablations.json"
     if longer.exists():
         text += "\n" + "\n".join(longer_budget_lines(data, json.loads(longer.read_text())))
-    (dest / "report.md").write_text(text)
-    emergence_figure(data, dest / FIGURE)
-    for figure in out.glob("curves_*.png"):
-        shutil.copyfile(figure, dest / figure.name)
-    return dest
+    path = dest / "report.md"
+    path.write_text(text)
+    return path
 
 
 def published_file(dest: Path, folder: str, study: str, config: str, seed: int) -> Path:
