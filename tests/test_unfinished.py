@@ -3,6 +3,9 @@ run, given back to a lost --out, continued by the sweep from their checkpoint, a
 they finish."""
 
 import json
+import shutil
+import subprocess
+from pathlib import Path
 
 import pytest
 import torch
@@ -113,3 +116,16 @@ def test_a_trial_too_large_to_commit_is_named_and_not_stashed(tmp_path, monkeypa
     said = []
     assert stash(tmp_path / "out", tmp_path / "published", progress=said.append) == []
     assert said == ["obs/E1/seed1: not stashed (0.0 MB, more than 0.0001 MB)"] and not (tmp_path / "published").exists()
+
+
+def test_a_stashed_checkpoint_is_not_ignored_by_git_so_it_can_be_committed():
+    repo = Path(__file__).resolve().parents[1]
+    if shutil.which("git") is None or not (repo / ".git").exists():
+        pytest.skip("not a git checkout")
+
+    def ignored(path: str) -> bool:
+        return subprocess.run(["git", "-C", str(repo), "check-ignore", "-q", path], check=False).returncode == 0
+
+    stashed = f"docs/results/ablations/paper_steps/{FOLDER}/{'/'.join(TRIAL)}/last.ckpt"
+    assert not ignored(stashed), f"{stashed} is git-ignored: a new machine could not continue the trial"
+    assert ignored("runs/paper/obs/E1/seed1/last.ckpt") and ignored("last.ckpt")  # other checkpoints stay out
