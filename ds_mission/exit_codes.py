@@ -6,7 +6,7 @@ commands share them); this module is the ROS side's name for them.
 | code | meaning |
 |---|---|
 | 0 | done: the mission succeeded; the tool did its work |
-| 1 | the flight ended in a crash or timeout; compare_policy: actions beyond the tolerances; ``optimal_control cycle``: the solver found no cycle |
+| 1 | the flight ended in a crash or timeout; compare_policy: actions beyond the tolerances; ``ds_mission.recheck``: a cited file beyond its tolerance; ``optimal_control cycle``: the solver found no cycle |
 | 2 | cannot run: refused input (argument, number, policy file, a policy that does not fit, ``--out``, run directory, bag, ROS_DOMAIN_ID, port), or the stack could not fly (a node died, no outcome within ``--flight-timeout``) |
 | 3 | the flight reached its outcome but the recorder died (the launcher repaired the bag) |
 | 130 | interrupted (Ctrl-C, SIGTERM) |
@@ -14,7 +14,7 @@ commands share them); this module is the ROS side's name for them.
 The commands: ``scripts/run_stack.py``, ``swap_policy.py``, ``replay.py``, ``plot_bag.py``,
 ``compare_policy.py``, ``record_video.py``, ``python -m ds_policy.train``,
 ``python -m ds_mission.evaluate``, ``python -m ds_mission.optimal_control``,
-``python -m ds_mission.sweep``, and the ``ds-*`` nodes started by hand (0 after a stop, 2 for refused input).
+``python -m ds_mission.sweep``, ``python -m ds_mission.recheck``, and the ``ds-*`` nodes started by hand (0 after a stop, 2 for refused input).
 """
 
 from ds_sim.command_line import (

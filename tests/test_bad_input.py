@@ -31,13 +31,13 @@ import paper_track_studies  # noqa: E402
 import ship_paper_policy  # noqa: E402
 import swap_policy  # noqa: E402
 from ds_mission.analysis import evaluate  # noqa: E402
-from ds_mission.analysis import restore, sweep  # noqa: E402
+from ds_mission.analysis import recheck, restore, sweep  # noqa: E402
 from ds_mission.analysis.optimal_control import cli as optimal_control  # noqa: E402
 from ds_mission import foxglove_live, mission_node, recorder  # noqa: E402
 from ds_mission.bag import BagWriter  # noqa: E402
 from ds_msgs_py.topics import TOPICS  # noqa: E402
 from ds_policy import observation_node, policy_node, train  # noqa: E402
-from ds_policy.policy_file import read_metadata  # noqa: E402
+from ds_policy.policy_file import POLICY_DIR, read_metadata  # noqa: E402
 from ds_sim import sim_node  # noqa: E402
 
 CANNOT_RUN, SUCCESS, FLIGHT_FAILED = 2, 0, 1
@@ -206,6 +206,24 @@ def a_published_table(work: Path) -> None:
     (work / "docs" / "ablations.json").write_text(json.dumps({"budget": {}, "studies": {}}))
 
 
+def a_cited_table(work: Path, policy: Path | None = POLICY_DIR / "fast.pt") -> None:
+    """``work/docs/ablations.json`` citing ``policies/obs/E1/seed1.pt`` (a copy of ``policy``; none
+    for None) at Test SR 0.97 on the tables' 1000 own test missions."""
+    if policy is not None:
+        (work / "docs" / "policies" / "obs" / "E1").mkdir(parents=True)
+        shutil.copy(policy, work / "docs" / "policies" / "obs" / "E1" / "seed1.pt")
+    (work / "docs").mkdir(exist_ok=True)
+    row = {"seeds": [1], "policy_files": ["policies/obs/E1/seed1.pt"], "policy_file_test_sr": [0.97]}
+    (work / "docs" / "ablations.json").write_text(json.dumps(
+        {"budget": {"obs": {"test_episodes_per_snapshot": 1000}}, "studies": {"obs": {"E1": row}}}))
+
+
+def a_finished_recheck(work: Path) -> None:
+    a_cited_table(work)
+    (work / "r").mkdir()
+    (work / "r" / "recheck.json").write_text("{}")
+
+
 def sweep_argv(work: Path, study: str, *extra: str) -> list[str]:
     return ["--study", str(work / f"{study}.json"), "--profile", "tiny", "--budget-minutes", "1", *extra,
             "--out", str(work / "sweep")]
@@ -347,6 +365,27 @@ ROWS = [
         str(w / "s")], CANNOT_RUN, "no ablations.json and no unfinished/ there"),
     Row("restore --out under a file", restore.main, lambda w: ["--published", str(w / "docs"), "--out",
         str(w / "file" / "s")], CANNOT_RUN, "is a file", lambda w: (a_file(w), a_published_table(w))),
+    # python -m ds_mission.recheck: the published folder, the missions, the output folder
+    Row("recheck --published without ablations.json", recheck.main, lambda w: ["--published", str(w), "--out",
+        str(w / "r")], CANNOT_RUN, "no ablations.json there"),
+    Row("recheck a table that cites no file", recheck.main, lambda w: ["--published", str(w / "docs"), "--out",
+        str(w / "r")], CANNOT_RUN, "cites no policy file", a_published_table),
+    Row("recheck a cited file missing", recheck.main, lambda w: ["--published", str(w / "docs"), "--out",
+        str(w / "r")], CANNOT_RUN, "cited policy files missing", lambda w: a_cited_table(w, policy=None)),
+    Row("recheck a cited file whose observation set changed", recheck.main, lambda w: ["--published",  # old sin/cos E4
+        str(w / "docs"), "--out", str(w / "r")], CANNOT_RUN, "was trained on E4 (9 inputs",
+        lambda w: a_cited_table(w, policy=ROOT / "docs/results/ablations_5min/policies/obs/E4/seed1.pt")),
+    Row("recheck a table that is not an ablation table", recheck.main, lambda w: ["--published", str(w / "docs"),
+        "--out", str(w / "r")], CANNOT_RUN, "is not an ablation table",
+        lambda w: ((w / "docs").mkdir(), (w / "docs" / "ablations.json").write_text('{"studies": {"obs": {"E1": {}}}}'))),
+    Row("recheck --seed within the tables' own missions", recheck.main, lambda w: ["--published", str(w / "docs"),
+        "--out", str(w / "r"), "--seed", "999"], CANNOT_RUN, "own test missions are seeds 0 .. 999", a_cited_table),
+    Row("recheck --out holds a finished recheck", recheck.main, lambda w: ["--published", str(w / "docs"), "--out",
+        str(w / "r")], CANNOT_RUN, "holds a finished recheck", a_finished_recheck),
+    Row("recheck --out under a file", recheck.main, lambda w: ["--published", str(w / "docs"), "--out",
+        str(w / "file" / "r")], CANNOT_RUN, "is a file", lambda w: (a_file(w), a_cited_table(w))),
+    Row("recheck --tolerance -1", recheck.main, lambda w: ["--published", str(w / "docs"), "--out", str(w / "r"),
+        "--tolerance", "-1"], CANNOT_RUN, "--tolerance", a_cited_table),
     # scripts/paper_track_studies.py: the folder, the step
     Row("paper_track_studies --out under a file", paper_track_studies.main, lambda w: ["--out", str(w / "file" / "p")],
         CANNOT_RUN, "is a file", a_file),

@@ -64,14 +64,14 @@ def curriculum_range(run_dir: str | Path) -> list[float] | None:
     return [float(rows[-1]["psi_t_low"]), float(rows[-1]["psi_t_high"])] if rows else None
 
 
-def snapshot_success_rates(policy_files: list[str], episodes: int, **overrides: Any) -> list[float]:
-    """Success rate of each of ``policy_files`` over the test missions (seeds ``0 .. episodes - 1``)
-    of the paper's test distribution with ``overrides`` (:func:`evaluation_config`): a trial's Test SR
-    is their mean."""
+def snapshot_success_rates(policy_files: list[str], episodes: int, seed: int = 0, **overrides: Any) -> list[float]:
+    """Success rate of each of ``policy_files`` over the test missions (seeds ``seed .. seed +
+    episodes - 1``; the tables' own from 0) of the paper's test distribution with ``overrides``
+    (:func:`evaluation_config`): a trial's Test SR is their mean."""
     rates = []
     for path in policy_files:
         handle = resolve_policy(str(path))
-        flights = evaluate(handle.act, evaluation_config(handle, **overrides), episodes, seed=0)
+        flights = evaluate(handle.act, evaluation_config(handle, **overrides), episodes, seed=seed)
         rates.append(float(np.mean(flights.episodes.is_("success"))))
     return rates
 
