@@ -22,6 +22,7 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "scripts"))
 
 import compare_policy  # noqa: E402
+from cited_table import write_cited_table  # noqa: E402
 import fly_gym  # noqa: E402
 import plot_bag  # noqa: E402
 import record_video  # noqa: E402
@@ -207,15 +208,9 @@ def a_published_table(work: Path) -> None:
 
 
 def a_cited_table(work: Path, policy: Path | None = POLICY_DIR / "fast.pt") -> None:
-    """``work/docs/ablations.json`` citing ``policies/obs/E1/seed1.pt`` (a copy of ``policy``; none
-    for None) at Test SR 0.97 on the tables' 1000 own test missions."""
-    if policy is not None:
-        (work / "docs" / "policies" / "obs" / "E1").mkdir(parents=True)
-        shutil.copy(policy, work / "docs" / "policies" / "obs" / "E1" / "seed1.pt")
-    (work / "docs").mkdir(exist_ok=True)
-    row = {"seeds": [1], "policy_files": ["policies/obs/E1/seed1.pt"], "policy_file_test_sr": [0.97]}
-    (work / "docs" / "ablations.json").write_text(json.dumps(
-        {"budget": {"obs": {"test_episodes_per_snapshot": 1000}}, "studies": {"obs": {"E1": row}}}))
+    """``work/docs/ablations.json`` citing a copy of ``policy`` (none for None) at Test SR 0.97 on
+    the tables' 1000 own test missions."""
+    write_cited_table(work / "docs", policy, 0.97, 1000)
 
 
 def a_finished_recheck(work: Path) -> None:

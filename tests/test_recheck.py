@@ -4,9 +4,9 @@ missions its tables never used, beside the Test SR the tables report for them.""
 from __future__ import annotations
 
 import json
-import shutil
 from pathlib import Path
 
+from cited_table import CITED, write_cited_table
 from ds_mission.analysis import recheck
 from ds_mission.analysis.trial_analysis import snapshot_success_rates
 from ds_policy.policy_file import POLICY_DIR
@@ -17,13 +17,7 @@ OWN_MISSIONS = 20  # the tables' own test missions in these folders: seeds 0 .. 
 def published_folder(root: Path, reported: float) -> Path:
     """A published folder whose table cites the shipped ``fast.pt`` as obs E1 seed 1, with ``reported``
     as that file's Test SR on the tables' own missions."""
-    folder = root / "published"
-    (folder / "policies" / "obs" / "E1").mkdir(parents=True)
-    shutil.copy(POLICY_DIR / "fast.pt", folder / "policies" / "obs" / "E1" / "seed1.pt")
-    row = {"seeds": [1], "policy_files": ["policies/obs/E1/seed1.pt"], "policy_file_test_sr": [reported]}
-    table = {"budget": {"obs": {"test_episodes_per_snapshot": OWN_MISSIONS}}, "studies": {"obs": {"E1": row}}}
-    (folder / "ablations.json").write_text(json.dumps(table))
-    return folder
+    return write_cited_table(root / "published", POLICY_DIR / "fast.pt", reported, OWN_MISSIONS)
 
 
 def test_each_cited_file_is_flown_on_missions_beyond_the_tables_own_and_set_beside_its_report(tmp_path):
@@ -33,12 +27,12 @@ def test_each_cited_file_is_flown_on_missions_beyond_the_tables_own_and_set_besi
                          "--seed", str(seed), "--tolerance", "60"]) == 0
     result = json.loads((tmp_path / "out" / "recheck.json").read_text())
     (row,) = result["files"]
-    expected = snapshot_success_rates([str(folder / "policies/obs/E1/seed1.pt")], episodes, seed=seed)[0]
+    expected = snapshot_success_rates([str(folder / CITED)], episodes, seed=seed)[0]
     assert row["rechecked"] == expected  # the same missions as the evaluator's seeds seed .. seed + episodes - 1
     assert (row["study"], row["configuration"], row["seed"]) == ("obs", "E1", 1)
     assert abs(row["difference_points"] - 100 * (expected - 0.5)) < 1e-9
     text = (tmp_path / "out" / "recheck.md").read_text()
-    assert "`policies/obs/E1/seed1.pt`" in text and f"seeds {seed} .. {seed + episodes - 1}" in text
+    assert f"`{CITED}`" in text and f"seeds {seed} .. {seed + episodes - 1}" in text
 
 
 def test_a_file_beyond_the_tolerance_is_marked_and_exits_1(tmp_path):

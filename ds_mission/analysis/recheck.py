@@ -78,14 +78,16 @@ def cited_files(published: Path) -> tuple[list[CitedFile], int]:
     return files, max(budgets, default=0)
 
 
-def recheck(files: list[CitedFile], episodes: int, seed: int,
+def recheck(files: list[CitedFile], episodes: int, seed: int, tolerance: float,
             progress: Callable[[str], None] = print) -> list[dict[str, Any]]:
-    """Each file's success rate on ``episodes`` test missions from seed ``seed`` on, beside its report."""
+    """Each file's success rate on ``episodes`` test missions from seed ``seed`` on, beside its
+    report, and whether the two lie within ``tolerance`` points."""
     rows = []
     for i, cited in enumerate(files, 1):
         rate = snapshot_success_rates([str(cited.path)], episodes, seed=seed)[0]
-        rows.append({**asdict(cited), "path": str(cited.path), "rechecked": rate,
-                     "difference_points": 100.0 * (rate - cited.reported)})
+        difference = 100.0 * (rate - cited.reported)
+        rows.append({**asdict(cited), "path": str(cited.path), "rechecked": rate, "difference_points": difference,
+                     "within_tolerance": abs(difference) <= tolerance})
         progress(f"[{i}/{len(files)}] {cited.study} {cited.configuration} seed {cited.seed}: "
                  f"reported {100 * cited.reported:.1f} %, now {100 * rate:.1f} %")
     return rows
@@ -100,7 +102,7 @@ def markdown(rows: list[dict[str, Any]], published: Path, episodes: int, seed: i
              "| study | configuration | seed | policy file | reported (%) | here (%) | difference (points) | "
              f"within {tolerance:g} points |", "|---|---|---|---|---|---|---|---|"]
     for r in rows:
-        within = "yes" if abs(r["difference_points"]) <= tolerance else "**no**"
+        within = "yes" if r["within_tolerance"] else "**no**"
         file = Path(r["path"]).relative_to(published)
         lines.append(f"| {r['study']} | {r['configuration']} | {r['seed']} | `{file}` | {100 * r['reported']:.1f} | "
                      f"{100 * r['rechecked']:.1f} | {_points(r['difference_points'])} | {within} |")
@@ -143,7 +145,7 @@ def main(argv: list[str] | None = None) -> int:
         return fail(TOOL, exc)
     started = time.perf_counter()
     try:
-        rows = recheck(files, args.episodes, args.seed)
+        rows = recheck(files, args.episodes, args.seed, args.tolerance)
     except KeyboardInterrupt:
         print(f"{TOOL}: interrupted; nothing was written", file=sys.stderr, flush=True)
         return INTERRUPTED
@@ -153,7 +155,7 @@ def main(argv: list[str] | None = None) -> int:
     (args.out / RESULT).write_text(json.dumps({"command": command, "episodes": args.episodes, "seed": args.seed,
                                                "tolerance_points": args.tolerance, "files": rows,
                                                "wall_time_s": time.perf_counter() - started}, indent=1))
-    beyond = [r for r in rows if abs(r["difference_points"]) > args.tolerance]
+    beyond = [r for r in rows if not r["within_tolerance"]]
     print(f"wrote {args.out / 'recheck.md'}: {len(rows)} files, {len(beyond)} beyond {args.tolerance:g} points",
           flush=True)
     return FLIGHT_FAILED if beyond else SUCCESS  # exit 1: a file beyond the tolerance
