@@ -22,11 +22,12 @@ seed scores 97.5 %:
 4. ``E1_paper_steps``: E1 seeds 1-5 at 2e8 steps: whether E1 reaches 93 % over five seeds at
    the paper's budget.
 5. ``obs_paper_steps``: the other seven observation sets at 2e8 steps, 2 seeds each (E1's five
-   reused); ``obs_paper_steps_third_seeds`` then gives a third seed to each of them whose mean
+   reused).
+6. ``reward_paper_steps`` (Rwd.1-Rwd.4 at xi_edot = 5) and ``gamma_paper_steps``, 2 seeds each
+   at 2e8 steps: studies with no row yet at this budget come before third seeds.
+   ``obs_paper_steps_third_seeds`` then gives a third seed to each observation set whose mean
    Test SR over seeds lies within the spread of another set's (three seeds where two means do
    not resolve), read from that folder's ``ablations.json``; with none, it runs nothing.
-6. ``reward_paper_steps`` (Rwd.1-Rwd.4 at xi_edot = 5) and ``gamma_paper_steps``, 2 seeds each
-   at 2e8 steps.
 7. ``obs``, ``obs_third_seeds`` and ``reward``: the same studies at 80 M steps, where the 80 M
    tables are not complete yet; they come last because at that budget E1 stays below 93 %.
 
@@ -79,9 +80,9 @@ PLAN: dict[str, list[str]] = {
                   "--budget-minutes", "180"],
     "E1_paper_steps": ["--study", "obs", "--only", "E1", "--seeds", str(E1_SEEDS_AT_PAPER_STEPS), *PAPER_BUDGET],
     "obs_paper_steps": OBS_AT_PAPER_STEPS,
-    "obs_paper_steps_third_seeds": OBS_AT_PAPER_STEPS,  # with --seeds-of NAME=3 from the table (third_seed_flags)
     "reward_paper_steps": ["--study", "reward", "--seeds", "2", *PAPER_BUDGET],
     "gamma_paper_steps": ["--study", "gamma", "--seeds", "2", *PAPER_BUDGET],
+    "obs_paper_steps_third_seeds": OBS_AT_PAPER_STEPS,  # with --seeds-of NAME=3 from the table (third_seed_flags)
     "obs": OBS,
     "obs_third_seeds": OBS,
     "reward": ["--study", "reward", "--seeds", "2", *PPO_BUDGET],

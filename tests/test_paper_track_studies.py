@@ -33,9 +33,11 @@ def test_dry_run_prints_the_steps_from_the_one_asked_and_writes_nothing(tmp_path
     out = tmp_path / "paper"
     assert paper_track_studies.main(["--out", str(out), "--from", "reward_paper_steps", "--dry-run"]) == 0
     lines = capsys.readouterr().out.splitlines()
-    assert [line.split(":")[0] for line in lines] == ["[1/5] reward_paper_steps", "[2/5] gamma_paper_steps", "[3/5] obs",
-                                                       "[4/5] obs_third_seeds", "[5/5] reward"]
-    assert lines[3].endswith("decided from the table once its study has run")  # obs has not run
+    assert [line.split(":")[0] for line in lines] == [
+        "[1/6] reward_paper_steps", "[2/6] gamma_paper_steps", "[3/6] obs_paper_steps_third_seeds", "[4/6] obs",
+        "[5/6] obs_third_seeds", "[6/6] reward"]  # the studies with no row at 2e8 steps before the third seeds
+    assert lines[2].endswith("decided from the table once its study has run")  # obs_paper_steps has not run
+    assert lines[4].endswith("decided from the table once its study has run")  # obs has not run
     assert [line.split("--out ")[1] for line in lines if "--out" in line] == [
         str(out / "paper_steps"), str(out / "paper_steps"), str(out), str(out)]
     assert paper_track_studies.main(["--out", str(out), "--from", "E1_paper_steps", "--dry-run"]) == 0
@@ -45,7 +47,7 @@ def test_dry_run_prints_the_steps_from_the_one_asked_and_writes_nothing(tmp_path
                                      "--dry-run"]) == 0
     lines = capsys.readouterr().out.splitlines()
     assert lines[0].endswith(f"--out {out / 'paper_steps'} --publish {docs / 'paper_steps'}")
-    assert lines[1].endswith(f"--out {out} --publish {docs}")
+    assert lines[2].endswith(f"--out {out} --publish {docs}")
     assert not out.exists() and not docs.exists()
 
 
