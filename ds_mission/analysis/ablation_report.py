@@ -1,7 +1,7 @@
 """The ablation tables: ``ablations.json``, ``report.md`` (the paper's Tables 1, 2 and S1 with our
-mean +- std beside them, and which of the paper's orderings hold) and training-curve figures
-(mean and std band of the training success rate over the seeds of each configuration, as in
-Fig. 1 G-H). Every study a sweep writes is merged into the same ``ablations.json``.
+mean +- std beside them, and which of the paper's orderings hold), each table as a picture
+(``test_sr_<study>.png``) and training-curve figures (mean and std band of the training success
+rate over the seeds of each configuration, as in Fig. 1 G-H). Every study a sweep writes is merged into the same ``ablations.json``.
 """
 
 from __future__ import annotations
@@ -22,6 +22,8 @@ import numpy as np  # noqa: E402
 from ds_mission.analysis import wind_direction_ablation  # noqa: E402
 from ds_mission.analysis.emergence import FIGURE, emergence_figure, emergence_lines, same_budget  # noqa: E402
 from ds_mission.analysis.statistics import mean_std, separated, unresolved_reason  # noqa: E402
+from ds_mission.analysis.success_rate_figure import FIGURE as TEST_SR_FIGURE  # noqa: E402
+from ds_mission.analysis.success_rate_figure import success_rate_figure  # noqa: E402
 from ds_mission.analysis.trial_analysis import trial_extras  # noqa: E402
 from ds_policy.config import TrainConfig  # noqa: E402
 
@@ -154,9 +156,23 @@ def write_ablations(out: Path, study: str, results: list[dict[str, Any]], budget
              for name, row in reference_rows(study, data).items() for files in row["policy_files"] if files]
     curves_figure(study, results + shown, out / f"curves_{study}.png")
     emergence_figure(data, out / FIGURE)
+    success_rate_figures(data, out)
     report = out / "report.md"
     report.write_text(report_text(data))
     return report
+
+
+def success_rate_figures(data: dict[str, Any], out: Path) -> list[Path]:
+    """Each study's Test SR beside the paper's (:func:`~ds_mission.analysis.success_rate_figure.success_rate_figure`,
+    with its reference rows) as ``out/test_sr_<study>.png``; the paths drawn."""
+    drawn = []
+    for study, table in data["studies"].items():
+        title = (f"{study} study: Test SR at {budget_words(data['budget'].get(study, {}))} per trial,\n"
+                 "beside the paper's (2e8 steps of SAC)")
+        path = success_rate_figure({**table, **reference_rows(study, data)}, PAPER.get(study, {}), title,
+                                     out / TEST_SR_FIGURE.format(study=study))
+        drawn += [path] if path is not None else []
+    return drawn
 
 
 def _stats(values: list[float | None]) -> tuple[float, float | None] | None:
@@ -444,6 +460,7 @@ def report_text(data: dict[str, Any]) -> str:
         paper_stats = {name: found for name, found in stats.items() if name in PAPER.get(study, {})}
         orderings = [f"- {statement}: {ordering_verdict(kind, names, paper_stats if kind == 'best' else stats)}"
                      for s, statement, kind, names in ORDERINGS if s == study]
+        lines += ["", f"![Test SR beside the paper's]({TEST_SR_FIGURE.format(study=study)})"]
         lines += ["", "The paper's orderings at this budget:", "", *orderings] if orderings else []
         lines += ["", *two_phase_lines(table), *cited_file_lines(own), *snapshot_lines(own),
                   f"![training curves](curves_{study}.png)", ""]
@@ -503,6 +520,7 @@ def write_report(dest: Path, data: dict[str, Any], wind_direction_episodes: int)
     E1 and G1 policies (:func:`_wind_direction`) and, with a table in ``dest``'s
     :data:`LONGER_BUDGET_FOLDER`, the observation study beside its runs at that larger budget."""
     text = report_text(data)
+    success_rate_figures(data, dest)
     obs = data["studies"].get("obs", {})
     policies = {name: [dest / f for f in obs[name]["policy_files"] if f and f.startswith("policies/")]
                 for name in wind_direction_ablation.CONFIGS if name in obs}
