@@ -32,7 +32,7 @@ import paper_track_studies  # noqa: E402
 import ship_paper_policy  # noqa: E402
 import swap_policy  # noqa: E402
 from ds_mission.analysis import evaluate  # noqa: E402
-from ds_mission.analysis import recheck, restore, sweep  # noqa: E402
+from ds_mission.analysis import recheck, restore, study_summary, sweep  # noqa: E402
 from ds_mission.analysis.optimal_control import cli as optimal_control  # noqa: E402
 from ds_mission import foxglove_live, mission_node, recorder  # noqa: E402
 from ds_mission.bag import BagWriter  # noqa: E402
@@ -360,6 +360,14 @@ ROWS = [
         str(w / "s")], CANNOT_RUN, "no ablations.json and no unfinished/ there"),
     Row("restore --out under a file", restore.main, lambda w: ["--published", str(w / "docs"), "--out",
         str(w / "file" / "s")], CANNOT_RUN, "is a file", lambda w: (a_file(w), a_published_table(w))),
+    # python -m ds_mission.summary: the published folder, the study
+    Row("summary --published without ablations.json", study_summary.main, lambda w: ["--published", str(w)],
+        CANNOT_RUN, "no ablations.json there"),
+    Row("summary a table that is not an ablation table", study_summary.main, lambda w: ["--published", str(w / "docs")],
+        CANNOT_RUN, "is not an ablation table",
+        lambda w: ((w / "docs").mkdir(), (w / "docs" / "ablations.json").write_text('{"studies": {"obs": {"E1": {}}}}'))),
+    Row("summary a study the table does not hold", study_summary.main, lambda w: ["--published", str(w / "docs"),
+        "--study", "reward"], CANNOT_RUN, "holds ['obs']", a_cited_table),
     # python -m ds_mission.recheck: the published folder, the missions, the output folder
     Row("recheck --published without ablations.json", recheck.main, lambda w: ["--published", str(w), "--out",
         str(w / "r")], CANNOT_RUN, "no ablations.json there"),

@@ -95,7 +95,7 @@ def _best(means: dict[str, float]) -> str | None:
     return max(means, key=means.get) if means else None
 
 
-def _mean_std(values: list[float | None]) -> str:
+def percent_mean_std(values: list[float | None]) -> str:
     """Mean +- std over seeds of fractions, in percent (:func:`_fmt`)."""
     return _fmt(values, 100.0)
 
@@ -195,7 +195,7 @@ def paper_protocol_test_sr(row: dict[str, Any]) -> str:
         return "-"
     centre = np.mean([train for _, train, _ in runs])
     seed, _, snaps = min(runs, key=lambda run: abs(run[1] - centre))
-    return f"{_mean_std(snaps)} (seed {seed})"
+    return f"{percent_mean_std(snaps)} (seed {seed})"
 
 
 def ordering_verdict(kind: str, names: tuple[Any, ...], stats: dict[str, tuple[float, float | None]]) -> str:
@@ -303,7 +303,7 @@ def snapshot_lines(table: dict[str, dict[str, Any]]) -> list[str]:
         if not snaps:
             continue
         change = 100 * float(np.mean([s[-1] - s[0] for s in snaps]))
-        lines.append(f"| {name} | {len(snaps)} | " + " | ".join(_mean_std([s[k] for s in snaps]) for k in range(count))
+        lines.append(f"| {name} | {len(snaps)} | " + " | ".join(percent_mean_std([s[k] for s in snaps]) for k in range(count))
                      + f" | {change:+.1f} |")
     return lines + [""]
 
@@ -449,9 +449,9 @@ def report_text(data: dict[str, Any]) -> str:
             reached = sorted({f"[{lo:.0f}, {hi:.0f}]" for lo, hi in filter(None, row.get("curriculum_range_deg", []))})
             extra = ""
             if paper_range:
-                extra = f" {_mean_std(row['test_sr_paper_range']) if 'test_sr_paper_range' in row else '-'} |"
-            lines.append(f"| {name} | {len(row['seeds'])} | {_mean_std(row['training_sr'])} | {paper[0]} | "
-                         f"{paper_protocol_test_sr(row)} | {_mean_std(row['test_sr'])} | {paper[1]} | "
+                extra = f" {percent_mean_std(row['test_sr_paper_range']) if 'test_sr_paper_range' in row else '-'} |"
+            lines.append(f"| {name} | {len(row['seeds'])} | {percent_mean_std(row['training_sr'])} | {paper[0]} | "
+                         f"{paper_protocol_test_sr(row)} | {percent_mean_std(row['test_sr'])} | {paper[1]} | "
                          f"{', '.join(reached) or '-'} |{extra} {'; '.join(failed) or '-'} |")
         for name in (n for n in PAPER.get(study, {}) if n not in table):
             paper = PAPER[study][name]
