@@ -21,7 +21,8 @@ def test_each_cited_file_reads_its_recheck_or_says_it_has_none():
     data = {"studies": {"obs": {"E1": _row([0.9, 0.96], [0.91, 0.95], [900, 950]),
                                 "E0'": {**_row([0.0], [0.001], [1]), "test_sr_paper_range": [0.0]}}}}
     rechecked = {("obs", "E1", 1, 0.91): 0.92, ("obs", "E1", 2, 0.94): 0.97}  # seed 2: a recheck of an older table
-    lines = summary_lines(data, "obs", rechecked)
+    lines = summary_lines(data, "obs", (rechecked, 2000))
+    assert lines[0].endswith("| cited files, per seed: reported / 2000 unseen missions (%) |")
     assert lines[2] == "| E1 | 2 | 93.0 +- 4.2 | 97.3 +- 0.8 | 50.0 +- 0.0 | [-20, 200] | 91.0 / 92.0, 95.0 / not rechecked |"
     assert lines[3] == ("| E0' (no airspeed) | 1 | 0.0 (0.0 over the paper's 80-100 deg) | - (Training SR 0.0) | "
                         "50.0 (of 1 flight) | [-20, 200] | 0.1 / not rechecked |")

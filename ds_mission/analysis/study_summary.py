@@ -35,14 +35,18 @@ LABELS = {"E4": "polar", "E4_sincos": "not the paper's", "G1": "geocentric", "E0
           "rwd1": "progress and energy", "rwd2": "progress only", "rwd3": "energy only", "rwd4": "state changes"}
 
 
-def rechecked_rates(published: Path) -> dict[tuple[str, str, int, float], float]:
-    """(study, configuration, seed, reported Test SR) -> the rate on unseen missions, from
-    ``published/recheck/recheck.json``; empty without one."""
+Rechecked = tuple[dict[tuple[str, str, int, float], float], int | None]
+
+
+def rechecked_rates(published: Path) -> Rechecked:
+    """From ``published/recheck/recheck.json``: (study, configuration, seed, reported Test SR) ->
+    the rate on unseen missions, and how many missions each file flew; ({}, None) without one."""
     path = published / RECHECK_FOLDER / RECHECK_RESULT
     if not path.is_file():
-        return {}
-    return {(r["study"], r["configuration"], int(r["seed"]), float(r["reported"])): float(r["rechecked"])
-            for r in json.loads(path.read_text())["files"]}
+        return {}, None
+    found = json.loads(path.read_text())
+    return ({(r["study"], r["configuration"], int(r["seed"]), float(r["reported"])): float(r["rechecked"])
+             for r in found["files"]}, int(found["episodes"]))
 
 
 def success_rate_words(name: str, row: dict[str, Any]) -> str:
@@ -64,10 +68,12 @@ def t_star_words(row: dict[str, Any]) -> str:
     return words
 
 
-def summary_lines(data: dict[str, Any], study: str, rechecked: dict[tuple[str, str, int, float], float]) -> list[str]:
-    """The Markdown table of ``study`` in the published table ``data``."""
+def summary_lines(data: dict[str, Any], study: str, recheck: Rechecked) -> list[str]:
+    """The Markdown table of ``study`` in the published table ``data``, each cited file beside
+    ``recheck`` (:func:`rechecked_rates`)."""
+    rechecked, episodes = recheck
     lines = ["| configuration | seeds | Test SR over seeds (%) | the paper (%) | successful flights with a t* (%) | "
-             "psi_t reached (deg) | cited files, per seed: reported / 2000 unseen missions (%) |",
+             f"psi_t reached (deg) | cited files, per seed: reported / {episodes or 'no'} unseen missions (%) |",
              "|---|---|---|---|---|---|---|"]
     for name, row in data["studies"][study].items():
         label = f"{name} ({LABELS[name]})" if name in LABELS else name
