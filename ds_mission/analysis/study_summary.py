@@ -3,7 +3,7 @@ seeds, its Test SR over seeds beside the paper's, the share of successful flight
 psi_t range its curriculum reached, and each cited policy file's Test SR as reported and on the
 unseen missions of the folder's recheck (:mod:`ds_mission.analysis.recheck`).
 
-    python -m ds_mission.summary --published docs/results/ablations/paper_steps [--study obs]
+    python -m ds_mission.summary --published docs/results/ablations/paper_steps [--study obs ...]
 
 Prints Markdown to stdout and writes nothing. Success rates in percent: Test SR is each seed's
 5-snapshot mean, then mean +- std (ddof 1) over seeds; the t* share is over each trial's final
@@ -68,15 +68,18 @@ def t_star_words(row: dict[str, Any]) -> str:
     return words
 
 
-def summary_lines(data: dict[str, Any], study: str, recheck: Rechecked) -> list[str]:
-    """The Markdown table of ``study`` in the published table ``data``, each cited file beside
-    ``recheck`` (:func:`rechecked_rates`)."""
+def summary_lines(data: dict[str, Any], studies: list[str], recheck: Rechecked) -> list[str]:
+    """The Markdown table of ``studies`` in the published table ``data`` (the rows of each study
+    after the first named ``study: configuration``), each cited file beside ``recheck``
+    (:func:`rechecked_rates`)."""
     rechecked, episodes = recheck
     lines = ["| configuration | seeds | Test SR over seeds (%) | the paper (%) | successful flights with a t* (%) | "
              f"psi_t reached (deg) | cited files, per seed: reported / {episodes or 'no'} unseen missions (%) |",
              "|---|---|---|---|---|---|---|"]
-    for name, row in data["studies"][study].items():
+    rows = [(study, name, row) for study in studies for name, row in data["studies"][study].items()]
+    for study, name, row in rows:
         label = f"{name} ({LABELS[name]})" if name in LABELS else name
+        label = label if study == studies[0] else f"{study}: {label}"
         reached = ", ".join(sorted({f"[{lo:.0f}, {hi:.0f}]" for lo, hi in filter(None, row.get("curriculum_range_deg", []))}))
         files = []
         for seed, reported in zip(row["seeds"], row.get("policy_file_test_sr", [])):
@@ -95,7 +98,8 @@ def summary_lines(data: dict[str, Any], study: str, recheck: Rechecked) -> list[
 def main(argv: list[str] | None = None) -> int:
     parser = ArgumentParser(prog=TOOL, description=__doc__.split("\n\n")[0])
     parser.add_argument("--published", type=Path, required=True, help="a published ablation folder")
-    parser.add_argument("--study", default="obs", help="the study of its table to summarise")
+    parser.add_argument("--study", action="append", dest="studies", default=None,
+                        help="a study of its table to summarise (again for more, in one table; default obs)")
     args = parser.parse_args(argv)
     try:
         path = args.published / TABLE
@@ -104,9 +108,11 @@ def main(argv: list[str] | None = None) -> int:
         try:
             data = json.loads(path.read_text())
             studies = data["studies"]
-            if args.study not in studies:
-                raise LookupError(f"--study {args.study!r}: {path} holds {sorted(studies)}")
-            lines = summary_lines(data, args.study, rechecked_rates(args.published))
+            asked = args.studies or ["obs"]
+            for study in asked:
+                if study not in studies:
+                    raise LookupError(f"--study {study!r}: {path} holds {sorted(studies)}")
+            lines = summary_lines(data, asked, rechecked_rates(args.published))
         except (KeyError, TypeError, AttributeError, ValueError) as exc:
             raise ValueError(f"--published {args.published}: {TABLE} (or its recheck) is not an ablation table "
                              f"({exc!r})") from None
