@@ -1,7 +1,8 @@
 """The ablation tables: ``ablations.json``, ``report.md`` (the paper's Tables 1, 2 and S1 with our
 mean +- std beside them, and which of the paper's orderings hold), each table as a picture
 (``test_sr_<study>.png``) and training-curve figures (mean and std band of the training success
-rate over the seeds of each configuration, as in Fig. 1 G-H). Every study a sweep writes is merged into the same ``ablations.json``.
+rate over the seeds of each configuration, as in Fig. 1 G-H). Every study a sweep writes is
+merged into the same ``ablations.json``.
 """
 
 from __future__ import annotations
