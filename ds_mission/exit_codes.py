@@ -14,7 +14,7 @@ commands share them); this module is the ROS side's name for them.
 The commands: ``scripts/run_stack.py``, ``swap_policy.py``, ``replay.py``, ``plot_bag.py``,
 ``compare_policy.py``, ``record_video.py``, ``python -m ds_policy.train``,
 ``python -m ds_mission.evaluate``, ``python -m ds_mission.optimal_control``,
-``python -m ds_mission.sweep``, ``python -m ds_mission.recheck``, and the ``ds-*`` nodes started by hand (0 after a stop, 2 for refused input).
+``python -m ds_mission.sweep``, ``python -m ds_mission.recheck``, ``python -m ds_mission.summary``, and the ``ds-*`` nodes started by hand (0 after a stop, 2 for refused input).
 """
 
 from ds_sim.command_line import (
