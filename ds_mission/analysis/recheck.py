@@ -52,14 +52,23 @@ class CitedFile:
     reported: float
 
 
+def read_table(published: Path) -> Any:
+    """``published/ablations.json`` as read; ValueError (the one-line refusal) where there is none
+    or it is not JSON."""
+    path = published / TABLE
+    if not path.is_file():
+        raise ValueError(f"--published {published}: no {TABLE} there (a folder that a sweep's --publish wrote)")
+    try:
+        return json.loads(path.read_text())
+    except ValueError as exc:
+        raise ValueError(f"--published {published}: {TABLE} is not an ablation table ({exc!r})") from None
+
+
 def cited_files(published: Path) -> tuple[list[CitedFile], int]:
     """Every file ``published/ablations.json`` cites, in table order, and the number of the tables'
     own test missions (the largest ``test_episodes_per_snapshot`` of its studies)."""
-    table_path = published / TABLE
-    if not table_path.is_file():
-        raise ValueError(f"--published {published}: no {TABLE} there (a folder that a sweep's --publish wrote)")
+    table = read_table(published)
     try:
-        table = json.loads(table_path.read_text())
         files = [CitedFile(study, name, int(seed), published / rel, float(reported))
                  for study, rows in table.get("studies", {}).items() for name, row in rows.items()
                  for seed, rel, reported in zip(row["seeds"], row.get("policy_files", []),

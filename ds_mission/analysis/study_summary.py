@@ -23,7 +23,7 @@ from typing import Any
 
 from ds_mission.analysis.ablation_report import PAPER, percent_mean_std
 from ds_mission.analysis.recheck import RESULT as RECHECK_RESULT
-from ds_mission.analysis.recheck import TABLE
+from ds_mission.analysis.recheck import TABLE, read_table
 from ds_mission.analysis.trial_analysis import PAPER_PSI_T_RANGES
 from ds_sim.command_line import SUCCESS, ArgumentParser, fail
 
@@ -102,16 +102,13 @@ def main(argv: list[str] | None = None) -> int:
                         help="a study of its table to summarise (again for more, in one table; default obs)")
     args = parser.parse_args(argv)
     try:
-        path = args.published / TABLE
-        if not path.is_file():
-            raise ValueError(f"--published {args.published}: no {TABLE} there (a folder that a sweep's --publish wrote)")
+        data = read_table(args.published)
         try:
-            data = json.loads(path.read_text())
             studies = data["studies"]
             asked = args.studies or ["obs"]
             for study in asked:
                 if study not in studies:
-                    raise LookupError(f"--study {study!r}: {path} holds {sorted(studies)}")
+                    raise LookupError(f"--study {study!r}: {args.published / TABLE} holds {sorted(studies)}")
             lines = summary_lines(data, asked, rechecked_rates(args.published))
         except (KeyError, TypeError, AttributeError, ValueError) as exc:
             raise ValueError(f"--published {args.published}: {TABLE} (or its recheck) is not an ablation table "
