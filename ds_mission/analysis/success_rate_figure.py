@@ -30,7 +30,7 @@ def paper_value(text: str) -> tuple[float, float | None] | None:
 
 
 def success_rate_figure(table: dict[str, dict[str, Any]], paper: dict[str, tuple[str, str]], title: str,
-                   path: Path) -> Path | None:
+                        path: Path) -> Path | None:
     """Draw ``table`` (the study's rows of ``ablations.json``, fractions) beside ``paper`` (name ->
     (Training SR, Test SR) as the report prints them) into ``path``; the configurations the paper
     has but the study has not run get only the paper's mark. None (nothing written) when neither
