@@ -41,7 +41,8 @@ stopped. With ``--publish DIR`` every step publishes its tables as its trials en
 the trials published there that it lacks (:mod:`ds_mission.analysis.restore`), and the
 unfinished trials its sweeps stashed there (:mod:`ds_mission.analysis.unfinished`, every 20 min):
 on a new machine, where ``--out`` was lost, the same command goes on from the published tables
-and from the stashed checkpoints.
+and from the stashed checkpoints. Each publish also flies the newly cited files on missions the
+tables never use into the published folder's ``recheck/`` (the sweep's ``--recheck``).
 ``--from STEP`` starts at a later step. The run stops at the first step whose sweep
 fails (a failed trial, or input it refuses) with that sweep's exit code. ``--dry-run`` prints
 the commands and runs nothing. The architecture study is not a step: at equal steps its larger
@@ -159,7 +160,7 @@ def main(argv: list[str] | None = None) -> int:
                     return fail(TOOL, ValueError(f"{out / 'ablations.json'} holds no {THIRD_SEED[step]} study"))
                 continue
         sweep_argv = [*PLAN[step], *extra, "--workers", str(args.workers), "--out", str(out),
-                      *(["--publish", str(published)] if published is not None else [])]
+                      *(["--publish", str(published), "--recheck"] if published is not None else [])]
         print(f"[{number}/{len(steps)}] {step}: python -m ds_mission.sweep {' '.join(sweep_argv)}", flush=True)
         if args.dry_run:
             continue

@@ -219,6 +219,12 @@ def a_finished_recheck(work: Path) -> None:
     (work / "r" / "recheck.json").write_text("{}")
 
 
+def a_recheck_of_other_missions(work: Path) -> None:
+    a_cited_table(work)
+    (work / "r").mkdir()
+    (work / "r" / "recheck.json").write_text(json.dumps({"episodes": 2000, "seed": 3_000_000, "files": []}))
+
+
 def sweep_argv(work: Path, study: str, *extra: str) -> list[str]:
     return ["--study", str(work / f"{study}.json"), "--profile", "tiny", "--budget-minutes", "1", *extra,
             "--out", str(work / "sweep")]
@@ -355,6 +361,8 @@ ROWS = [
         CANNOT_RUN, "is a file", lambda w: (a_study(w), a_file(w))),
     Row("sweep --publish under a file", sweep.main, lambda w: sweep_argv(w, "good", "--publish", str(w / "file" / "d")),
         CANNOT_RUN, "--publish", lambda w: (a_study(w), a_file(w))),
+    Row("sweep --recheck without --publish", sweep.main, lambda w: sweep_argv(w, "good", "--recheck"), CANNOT_RUN,
+        "give --publish DIR", a_study),
     # python -m ds_mission.restore: the published folder, the sweep's folder
     Row("restore --published without ablations.json", restore.main, lambda w: ["--published", str(w), "--out",
         str(w / "s")], CANNOT_RUN, "no ablations.json and no unfinished/ there"),
@@ -385,6 +393,13 @@ ROWS = [
         "--out", str(w / "r"), "--seed", "999"], CANNOT_RUN, "own test missions are seeds 0 .. 999", a_cited_table),
     Row("recheck --out holds a finished recheck", recheck.main, lambda w: ["--published", str(w / "docs"), "--out",
         str(w / "r")], CANNOT_RUN, "holds a finished recheck", a_finished_recheck),
+    Row("recheck --update of a recheck.json that is not a recheck", recheck.main, lambda w: ["--published",
+        str(w / "docs"), "--out", str(w / "r"), "--update"], CANNOT_RUN, "is not a recheck", a_finished_recheck),
+    Row("recheck --update of a recheck on other missions", recheck.main, lambda w: ["--published", str(w / "docs"),
+        "--out", str(w / "r"), "--update", "--episodes", "100"], CANNOT_RUN,
+        "flew 2000 missions from seed 3000000; give --episodes 2000 --seed 3000000", a_recheck_of_other_missions),
+    Row("recheck --update with --force", recheck.main, lambda w: ["--published", str(w / "docs"), "--out",
+        str(w / "r"), "--update", "--force"], CANNOT_RUN, "not allowed with argument", a_cited_table),
     Row("recheck --out under a file", recheck.main, lambda w: ["--published", str(w / "docs"), "--out",
         str(w / "file" / "r")], CANNOT_RUN, "is a file", lambda w: (a_file(w), a_cited_table(w))),
     Row("recheck --tolerance -1", recheck.main, lambda w: ["--published", str(w / "docs"), "--out", str(w / "r"),

@@ -46,8 +46,8 @@ def test_dry_run_prints_the_steps_from_the_one_asked_and_writes_nothing(tmp_path
     assert paper_track_studies.main(["--out", str(out), "--publish", str(docs), "--from", "gamma_paper_steps",
                                      "--dry-run"]) == 0
     lines = capsys.readouterr().out.splitlines()
-    assert lines[0].endswith(f"--out {out / 'paper_steps'} --publish {docs / 'paper_steps'}")
-    assert lines[2].endswith(f"--out {out} --publish {docs}")
+    assert lines[0].endswith(f"--out {out / 'paper_steps'} --publish {docs / 'paper_steps'} --recheck")
+    assert lines[2].endswith(f"--out {out} --publish {docs} --recheck")  # each publish rechecked on unseen missions
     assert not out.exists() and not docs.exists()
 
 

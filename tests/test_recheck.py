@@ -48,3 +48,21 @@ def test_force_writes_over_a_finished_recheck(tmp_path):
             "--tolerance", "100"]
     assert recheck.main(argv) == 0
     assert recheck.main([*argv, "--force"]) == 0
+
+
+def test_update_flies_only_the_files_its_recheck_has_not_flown_at_their_reported_value(tmp_path):
+    folder = published_folder(tmp_path, reported=0.9)
+    out = tmp_path / "out"
+    argv = ["--published", str(folder), "--out", str(out), "--episodes", "10", "--seed", "100", "--tolerance", "100"]
+    assert recheck.main(argv) == 0
+    flown = json.loads((out / "recheck.json").read_text())["files"][0]["rechecked"]
+    earlier = json.loads((out / "recheck.json").read_text())
+    earlier["files"][0]["rechecked"] = 0.123  # a rate no flight of these 10 missions gives: kept, not flown again
+    (out / "recheck.json").write_text(json.dumps(earlier))
+    assert recheck.main([*argv, "--update"]) == 0
+    (row,) = json.loads((out / "recheck.json").read_text())["files"]
+    assert row["rechecked"] == 0.123 and abs(row["difference_points"] - 100 * (0.123 - 0.9)) < 1e-9
+    assert "--update" in json.loads((out / "recheck.json").read_text())["command"]
+    write_cited_table(folder, None, 0.8, OWN_MISSIONS)  # the trial run again: another reported value
+    assert recheck.main([*argv, "--update"]) == 0
+    assert json.loads((out / "recheck.json").read_text())["files"][0]["rechecked"] == flown  # flown again

@@ -35,9 +35,13 @@ def test_two_trial_sweep_writes_the_table_resumes_and_reports_a_failure(tmp_path
     done = {name: (out / "mine" / name / "seed1" / "result.json").stat().st_mtime_ns for name in ("E1", "E2")}
     capsys.readouterr()
     published = tmp_path / "docs"
-    assert main([*argv, "--publish", str(published)]) == 1
+    assert main([*argv, "--publish", str(published), "--recheck"]) == 1
     said = capsys.readouterr().out
     assert "3 trials: 2 done before, 1 to run" in said and "tables of 3 of 3 trials written" in said
+    # --recheck: the cited files flown on unseen missions (tests/test_recheck.py: --update keeps those flown before)
+    rechecked = json.loads((published / "recheck" / "recheck.json").read_text())
+    assert [(r["configuration"], r["seed"]) for r in rechecked["files"]] == [("E1", 1), ("E2", 1)]
+    assert rechecked["command"].endswith("--update") and rechecked["episodes"] == 2000
     assert done == {name: (out / "mine" / name / "seed1" / "result.json").stat().st_mtime_ns for name in done}
     copied = json.loads((published / "ablations.json").read_text())["studies"]["mine"]
     assert copied["E1"]["policy_files"] == ["policies/mine/E1/seed1.pt"] and copied["broken"]["policy_files"] == [None]

@@ -12,11 +12,18 @@ and ``recheck.md`` into ``--out``: per file its reported and its new success rat
 difference (points) and the largest difference of all. Exit 0 when every file lies within
 ``--tolerance`` points of its report (issue 20's bar: 4), 1 when one does not (the table marks it).
 
+A table that grew is followed in one of two ways. ``--update`` flies only the files that the
+recheck in ``--out`` has not flown at their reported value (a new seed, a trial run again) and
+keeps its other rows, on the same missions (``python -m ds_mission.sweep --recheck`` does this
+after each publish); ``--force`` flies every file again.
+
 Refused before any flight (exit 2, one line): a ``--published`` without ``ablations.json`` or
 one that cites no file, a cited file that is missing or does not fit its environment, missions
 that overlap the tables' own (a ``--seed`` below their count), an ``--out`` that cannot be
-written or that holds a ``recheck.json`` (a finished recheck is overwritten only with ``--force``,
-to follow a table that grew). Ctrl-C: one line, exit 130, nothing written.
+written or that holds a ``recheck.json`` (a finished recheck is overwritten only with ``--force``
+or ``--update``), an ``--update`` whose recheck flew other missions (another ``--episodes`` or
+``--seed``) or is not a recheck, ``--update`` with ``--force``. Ctrl-C: one line, exit 130,
+nothing written.
 """
 
 from __future__ import annotations
@@ -38,6 +45,7 @@ from ds_sim.command_line import (FLIGHT_FAILED, INTERRUPTED, SUCCESS, ArgumentPa
 TOOL = "python -m ds_mission.recheck"
 TABLE = "ablations.json"
 RESULT = "recheck.json"
+FOLDER = "recheck"  # a published folder's own recheck: PUBLISHED/recheck (what ds_mission.summary reads)
 
 
 @dataclass(frozen=True)
@@ -87,18 +95,43 @@ def cited_files(published: Path) -> tuple[list[CitedFile], int]:
     return files, max(budgets, default=0)
 
 
+def earlier_rates(out: Path, episodes: int, seed: int) -> dict[tuple[str, str, int, float], float]:
+    """The success rates the recheck in ``out`` measured (none where there is none), keyed by
+    (study, configuration, seed, reported Test SR): a file flown again at another reported value
+    is not in it. ValueError (the one-line refusal) where that recheck flew other missions than
+    ``episodes`` from ``seed`` or is not a recheck."""
+    path = out / RESULT
+    if not path.exists():
+        return {}
+    try:
+        earlier = json.loads(path.read_text())
+        missions = (int(earlier["episodes"]), int(earlier["seed"]))
+        rates = {(r["study"], r["configuration"], int(r["seed"]), float(r["reported"])): float(r["rechecked"])
+                 for r in earlier["files"]}
+    except (ValueError, KeyError, TypeError) as exc:
+        raise ValueError(f"--update: {path} is not a recheck ({exc!r}); give --force to fly every file again") from None
+    if missions != (episodes, seed):
+        raise ValueError(f"--update: the recheck in {out} flew {missions[0]} missions from seed {missions[1]}; "
+                         f"give --episodes {missions[0]} --seed {missions[1]}, or --force to fly every file again")
+    return rates
+
+
 def recheck(files: list[CitedFile], episodes: int, seed: int, tolerance: float,
-            progress: Callable[[str], None] = print) -> list[dict[str, Any]]:
+            progress: Callable[[str], None] = print,
+            earlier: dict[tuple[str, str, int, float], float] | None = None) -> list[dict[str, Any]]:
     """Each file's success rate on ``episodes`` test missions from seed ``seed`` on, beside its
-    report, and whether the two lie within ``tolerance`` points."""
+    report, and whether the two lie within ``tolerance`` points; a file ``earlier`` holds (same
+    row, same reported value: :func:`earlier_rates`) keeps that rate and is not flown again."""
     rows = []
     for i, cited in enumerate(files, 1):
-        rate = snapshot_success_rates([str(cited.path)], episodes, seed=seed)[0]
+        key = (cited.study, cited.configuration, cited.seed, cited.reported)
+        kept = earlier is not None and key in earlier
+        rate = earlier[key] if kept else snapshot_success_rates([str(cited.path)], episodes, seed=seed)[0]
         difference = 100.0 * (rate - cited.reported)
         rows.append({**asdict(cited), "path": str(cited.path), "rechecked": rate, "difference_points": difference,
                      "within_tolerance": abs(difference) <= tolerance})
         progress(f"[{i}/{len(files)}] {cited.study} {cited.configuration} seed {cited.seed}: "
-                 f"reported {100 * cited.reported:.1f} %, now {100 * rate:.1f} %")
+                 f"reported {100 * cited.reported:.1f} %, {'as flown before' if kept else 'now'} {100 * rate:.1f} %")
     return rows
 
 
@@ -133,7 +166,10 @@ def parse_args(argv: list[str] | None) -> Any:
     parser.add_argument("--episodes", type=positive_int, default=2000, help="missions per file")
     parser.add_argument("--seed", type=non_negative_int, default=3_000_000, help="the first mission's seed")
     parser.add_argument("--tolerance", type=positive_float, default=4.0, help="points a file may lie from its report")
-    parser.add_argument("--force", action="store_true", help="write over a finished recheck in --out")
+    again = parser.add_mutually_exclusive_group()
+    again.add_argument("--force", action="store_true", help="write over a finished recheck in --out, every file flown")
+    again.add_argument("--update", action="store_true",
+                       help="fly only the files the recheck in --out has not flown at their reported value")
     return parser.parse_args(argv)
 
 
@@ -147,14 +183,15 @@ def main(argv: list[str] | None = None) -> int:
             raise ValueError(f"--seed {args.seed}: the tables' own test missions are seeds 0 .. {own_missions - 1}; "
                              f"give a seed of {own_missions} or more")
         check_output_dir(args.out)
-        if (args.out / RESULT).exists() and not args.force:
-            raise ValueError(f"--out {args.out} holds a finished recheck ({RESULT}); choose another folder "
-                             "or give --force")
+        if (args.out / RESULT).exists() and not (args.force or args.update):
+            raise ValueError(f"--out {args.out} holds a finished recheck ({RESULT}); choose another folder, "
+                             "give --update to fly only the files it lacks or --force to fly every file again")
+        earlier = earlier_rates(args.out, args.episodes, args.seed) if args.update else None
     except (PolicyFileError, ValueError) as exc:
         return fail(TOOL, exc)
     started = time.perf_counter()
     try:
-        rows = recheck(files, args.episodes, args.seed, args.tolerance)
+        rows = recheck(files, args.episodes, args.seed, args.tolerance, earlier=earlier)
     except KeyboardInterrupt:
         print(f"{TOOL}: interrupted; nothing was written", file=sys.stderr, flush=True)
         return INTERRUPTED
@@ -168,3 +205,10 @@ def main(argv: list[str] | None = None) -> int:
     print(f"wrote {args.out / 'recheck.md'}: {len(rows)} files, {len(beyond)} beyond {args.tolerance:g} points",
           flush=True)
     return FLIGHT_FAILED if beyond else SUCCESS  # exit 1: a file beyond the tolerance
+
+
+def follow(published: Path) -> int:
+    """``published``'s own recheck (``published/recheck``) brought up to date with its table:
+    ``python -m ds_mission.recheck --published PUBLISHED --out PUBLISHED/recheck --update``, its
+    exit code (what ``python -m ds_mission.sweep --recheck`` runs after each publish)."""
+    return main(["--published", str(published), "--out", str(published / FOLDER), "--update"])

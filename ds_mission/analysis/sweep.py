@@ -44,12 +44,16 @@ the trials finished so far: a sweep cut short keeps the tables of what it finish
 ``--publish``, the unfinished trials' checkpoints, logs and snapshots are also copied there
 (``unfinished/``) every :data:`STASH_EVERY_S` seconds, after each trial that ends and when the
 sweep is interrupted, so that restore can give a new machine a running trial to continue
-(:mod:`ds_mission.analysis.unfinished`).
+(:mod:`ds_mission.analysis.unfinished`). ``--recheck`` (with ``--publish``) then brings
+``DIR/recheck`` up to date after each publish: every newly cited file flown on missions the
+tables never use (``python -m ds_mission.recheck --update``, :mod:`ds_mission.analysis.recheck`);
+a file beyond its tolerance or a recheck refused is said in one line and the sweep goes on.
 
 Refused before any trial starts (one line on stderr, exit 2): a count below 1, no budget, a
 budget that is not a finite number > 0, an unknown study, profile, configuration or override, an ``--out`` that
-cannot be written, ``--threads-per-trial`` above ``--workers`` on a local Ray, and
-``--gpus-per-trial`` where no node of the cluster has that many GPUs.
+cannot be written, ``--threads-per-trial`` above ``--workers`` on a local Ray,
+``--gpus-per-trial`` where no node of the cluster has that many GPUs, and ``--recheck`` without
+``--publish``.
 """
 
 from __future__ import annotations
@@ -72,6 +76,7 @@ import yaml
 from tqdm import tqdm
 
 from ds_mission.analysis.ray_runtime import ray_session
+from ds_mission.analysis.recheck import follow
 from ds_mission.analysis.trial_analysis import snapshot_success_rates
 from ds_mission.analysis.trial_folder import CHECKPOINT, RESULT_FILE, trial_dir, trial_files, write_atomically
 from ds_mission.analysis.unfinished import stash
@@ -387,6 +392,8 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
     parser.add_argument("--out", type=Path, required=True, help="trial run directories and the tables")
     parser.add_argument("--publish", type=Path, default=None,
                         help="also copy the tables and each trial's final policy file here (e.g. docs/results/ablations)")
+    parser.add_argument("--recheck", action="store_true",
+                        help="after each publish, fly the newly cited files on unseen missions into PUBLISH/recheck")
     return parser.parse_args(argv)
 
 
@@ -429,6 +436,8 @@ def main(argv: list[str] | None = None) -> int:
         check_output_dir(args.out)
         if args.publish is not None:
             check_output_dir(args.publish, "--publish")
+        elif args.recheck:
+            raise ValueError("--recheck flies the files a --publish folder cites: give --publish DIR")
     except ValueError as exc:
         return fail(TOOL, exc)
     device = "cuda" if args.gpus_per_trial > 0 else "cpu"
@@ -460,6 +469,9 @@ def main(argv: list[str] | None = None) -> int:
             if args.publish is not None:
                 publish(args.out, args.publish)
                 stash_unfinished()
+                if args.recheck and follow(args.publish) != 0:
+                    print(f"{TOOL}: the recheck of {args.publish} (above) needs a look; the sweep goes on",
+                          file=sys.stderr, flush=True)
             print(f"tables of {len(results)} of {len(trials)} trials written to {path.parent}"
                   + (f" and {args.publish}" if args.publish is not None else ""), flush=True)
             return path
