@@ -25,10 +25,15 @@ def swap(*args: str, timeout: float = 120.0) -> subprocess.CompletedProcess:
                           env=os.environ.copy())
 
 
+NODE = "ds_policy_swap_test"  # a name of its own: a default-named policy node another test leaves shutting down
+# in the same domain answers the default name's services too, and would take (or refuse) the swap
+
+
 @pytest.fixture()
 def policy_node(tmp_path):
     first = export_stand_in(tmp_path / "first.pt", bank_deg=10.0)
-    proc = subprocess.Popen([sys.executable, "-m", "ds_policy.policy_node", "--ros-args", "-p", f"policy:={first}"],
+    proc = subprocess.Popen([sys.executable, "-m", "ds_policy.policy_node", "--ros-args", "-r", f"__node:={NODE}",
+                             "-p", f"policy:={first}"],
                             stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, env=os.environ.copy())
     try:
         yield proc
@@ -38,12 +43,12 @@ def policy_node(tmp_path):
 
 def test_swap_accepted_and_refused_with_the_nodes_reason(policy_node, tmp_path):
     second = export_stand_in(tmp_path / "second.pt", bank_deg=-10.0)
-    accepted = swap(str(second), "--timeout", "60")
+    accepted = swap(str(second), "--node", NODE, "--timeout", "60")
     assert accepted.returncode == 0, accepted.stderr
     assert "accepted" in accepted.stdout and "second.pt" in accepted.stdout
     corrupt = tmp_path / "corrupt.pt"
     corrupt.write_bytes(b"not a policy")
-    refused = swap(str(corrupt), "--timeout", "60")
+    refused = swap(str(corrupt), "--node", NODE, "--timeout", "60")
     assert refused.returncode == 1
     assert refused.stderr.startswith("refused: ") and "not a TorchScript policy file" in refused.stderr
 
