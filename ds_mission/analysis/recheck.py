@@ -46,6 +46,7 @@ TOOL = "python -m ds_mission.recheck"
 TABLE = "ablations.json"
 RESULT = "recheck.json"
 FOLDER = "recheck"  # a published folder's own recheck: PUBLISHED/recheck (what ds_mission.summary reads)
+RowKey = tuple[str, str, int, float]  # (study, configuration, seed, reported Test SR): a cited file at its reported value
 
 
 @dataclass(frozen=True)
@@ -95,7 +96,14 @@ def cited_files(published: Path) -> tuple[list[CitedFile], int]:
     return files, max(budgets, default=0)
 
 
-def earlier_rates(out: Path, episodes: int, seed: int) -> dict[tuple[str, str, int, float], float]:
+def measured_rates(found: dict[str, Any]) -> dict[RowKey, float]:
+    """A ``recheck.json``'s (as read) success rates on unseen missions, keyed by :data:`RowKey`;
+    KeyError, TypeError or ValueError where it is not a recheck."""
+    return {(r["study"], r["configuration"], int(r["seed"]), float(r["reported"])): float(r["rechecked"])
+            for r in found["files"]}
+
+
+def earlier_rates(out: Path, episodes: int, seed: int) -> dict[RowKey, float]:
     """The success rates the recheck in ``out`` measured (none where there is none), keyed by
     (study, configuration, seed, reported Test SR): a file flown again at another reported value
     is not in it. ValueError (the one-line refusal) where that recheck flew other missions than
@@ -106,8 +114,7 @@ def earlier_rates(out: Path, episodes: int, seed: int) -> dict[tuple[str, str, i
     try:
         earlier = json.loads(path.read_text())
         missions = (int(earlier["episodes"]), int(earlier["seed"]))
-        rates = {(r["study"], r["configuration"], int(r["seed"]), float(r["reported"])): float(r["rechecked"])
-                 for r in earlier["files"]}
+        rates = measured_rates(earlier)
     except (ValueError, KeyError, TypeError) as exc:
         raise ValueError(f"--update: {path} is not a recheck ({exc!r}); give --force to fly every file again") from None
     if missions != (episodes, seed):
@@ -118,7 +125,7 @@ def earlier_rates(out: Path, episodes: int, seed: int) -> dict[tuple[str, str, i
 
 def recheck(files: list[CitedFile], episodes: int, seed: int, tolerance: float,
             progress: Callable[[str], None] = print,
-            earlier: dict[tuple[str, str, int, float], float] | None = None) -> list[dict[str, Any]]:
+            earlier: dict[RowKey, float] | None = None) -> list[dict[str, Any]]:
     """Each file's success rate on ``episodes`` test missions from seed ``seed`` on, beside its
     report, and whether the two lie within ``tolerance`` points; a file ``earlier`` holds (same
     row, same reported value: :func:`earlier_rates`) keeps that rate and is not flown again."""

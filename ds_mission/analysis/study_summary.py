@@ -22,20 +22,20 @@ from pathlib import Path
 from typing import Any
 
 from ds_mission.analysis.ablation_report import PAPER, percent_mean_std
+from ds_mission.analysis.recheck import FOLDER as RECHECK_FOLDER
 from ds_mission.analysis.recheck import RESULT as RECHECK_RESULT
-from ds_mission.analysis.recheck import TABLE, read_table
+from ds_mission.analysis.recheck import TABLE, RowKey, measured_rates, read_table
 from ds_mission.analysis.trial_analysis import PAPER_PSI_T_RANGES
 from ds_sim.command_line import SUCCESS, ArgumentParser, fail
 
 TOOL = "python -m ds_mission.summary"
-RECHECK_FOLDER = "recheck"  # under a published folder: the recheck its tables cite
 FEW_FLIGHTS = 50  # a t* share over fewer successful flights than this says over how many
 # what a configuration's name does not say, in the summary's first column
 LABELS = {"E4": "polar", "E4_sincos": "not the paper's", "G1": "geocentric", "E0": "no wind", "E0'": "no airspeed",
           "rwd1": "progress and energy", "rwd2": "progress only", "rwd3": "energy only", "rwd4": "state changes"}
 
 
-Rechecked = tuple[dict[tuple[str, str, int, float], float], int | None]
+Rechecked = tuple[dict[RowKey, float], int | None]
 
 
 def rechecked_rates(published: Path) -> Rechecked:
@@ -45,8 +45,7 @@ def rechecked_rates(published: Path) -> Rechecked:
     if not path.is_file():
         return {}, None
     found = json.loads(path.read_text())
-    return ({(r["study"], r["configuration"], int(r["seed"]), float(r["reported"])): float(r["rechecked"])
-             for r in found["files"]}, int(found["episodes"]))
+    return measured_rates(found), int(found["episodes"])
 
 
 def success_rate_words(name: str, row: dict[str, Any]) -> str:
