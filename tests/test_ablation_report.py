@@ -65,6 +65,10 @@ def test_an_only_call_replaces_its_rows_and_keeps_the_others_at_the_same_budget(
     ("below", ("E0'", 0.10), {"E0'": (0.09, 0.05)}, "holds (not resolved at this budget: within the spreads)"),
     ("below", ("E0'", 0.10), {"E0'": (0.0, None)}, "holds (not resolved at this budget: one seed)"),
     ("best", ("E1",), {"E1": (0.95, 0.01), "E3": (0.99, None)}, "does not hold (not resolved at this budget: one seed, against E3)"),
+    # every rival counts: one resolved above it decides, whatever the rival with the highest mean
+    ("best", ("rwd1",), {"rwd1": (0.05, 0.0), "rwd2": (0.98, 0.001), "rwd4": (0.995, None)}, "does not hold"),
+    ("best", ("E1",), {"E1": (0.95, 0.01), "E2": (0.90, 0.01), "E3": (0.89, 0.10)},
+     "holds (not resolved at this budget: within the spreads, against E3)"),
     ("below", ("E0'", 0.10), {"E1": (0.9, 0.0)}, "not run"),
 ])
 def test_orderings_hold_fail_or_do_not_resolve(kind, names, stats, verdict):

@@ -202,7 +202,9 @@ def paper_protocol_test_sr(row: dict[str, Any]) -> str:
 def ordering_verdict(kind: str, names: tuple[Any, ...], stats: dict[str, tuple[float, float | None]]) -> str:
     """'holds', 'does not hold' or 'not run' for an ordering of :data:`ORDERINGS`, with 'not
     resolved at this budget' where the means compared lie within their spreads (std over seeds)
-    or one of them has one seed (no spread)."""
+    or one of them has one seed (no spread). "best" is judged against every rival: it does not
+    hold, resolved, where any rival lies above it beyond both spreads (whatever the rival with
+    the highest mean), and it holds, resolved, only where it lies above each of them so."""
     if kind == "below":
         name, threshold = names
         if name not in stats:
@@ -216,8 +218,15 @@ def ordering_verdict(kind: str, names: tuple[Any, ...], stats: dict[str, tuple[f
         others = {n: v for n, v in stats.items() if n != name}
         if name not in stats or not others:
             return "not run"
-        rival = max(others, key=lambda n: others[n][0])
-        (mean, std), (rival_mean, rival_std) = stats[name], others[rival]
+        mean, std = stats[name]
+        unresolved = {n for n, (other, other_std) in others.items() if not separated(mean - other, std, other_std)}
+        above = [n for n in others if others[n][0] > mean]
+        if any(n not in unresolved for n in above):
+            return "does not hold"  # a rival lies above it beyond both spreads
+        if not unresolved:
+            return "holds"
+        rival = max(unresolved, key=lambda n: others[n][0])
+        rival_mean, rival_std = others[rival]
     else:
         name, rival = names
         if name not in stats or rival not in stats:
