@@ -31,6 +31,7 @@ def test_each_cited_file_reads_its_recheck_or_says_it_has_none():
 @pytest.mark.parametrize("argv", [
     ["--published", "docs/results/ablations/paper_steps"],
     ["--published", "docs/results/ablations/paper_steps", "--study", "reward"],
+    ["--published", "docs/results/ablations/paper_steps", "--study", "gamma"],
     ["--published", "docs/results/ablations", "--study", "obs", "--study", "gamma", "--study", "algorithm"],
 ])
 def test_the_readmes_tables_are_the_ones_the_published_files_give(argv, capsys, monkeypatch):
